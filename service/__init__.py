@@ -1,0 +1,1 @@
+"""fisheye occupancy's edge daemon: camera sources -> detection -> counts -> H.264 -> Zenoh and HTTP."""

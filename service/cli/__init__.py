@@ -1,0 +1,81 @@
+"""The ``occupancy`` console script: one sub-command per module in this package.
+
+Exit codes: 0 ok; 2 bad usage or bad input, with one line on stderr saying what and where; 1 any
+other failure. Each command module defines ``add_arguments(parser)`` and ``run(args) -> int`` and
+keeps heavy imports (torch, av, fastapi) inside ``run`` so that ``--help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+from typing import NoReturn
+
+# command -> (module, one-line help); explicit and ordered.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("service.cli.demo", "run the daemon on the bundled sample clip with the bundled weights"),
+    "serve": ("service.cli.serve", "run the daemon"),
+    "config": ("service.cli.config", "check a configuration file"),
+    "detect": ("service.cli.detect", "detect people in images"),
+    "eval": ("service.cli.eval", "evaluate detections with the CEPDOF protocol"),
+    "train": ("service.cli.train", "train a detector"),
+    "export": ("service.cli.export", "export a detector to ONNX or TorchScript"),
+    "synth": ("service.cli.synth", "render synthetic overhead-fisheye scenes"),
+    "bench": ("service.cli.bench", "print speed figures"),
+    "watch": ("clients.watch", "live counts in the terminal"),
+    "aggregate": ("service.cli.aggregate", "totals per group of cameras over Zenoh"),
+}
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line on stderr and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(prog="occupancy", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
+    for name, (module_name, help_text) in COMMANDS.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as err:
+            if err.name != module_name:
+                raise
+            continue  # not built in this installation
+        command = sub.add_parser(name, help=help_text, description=help_text)
+        module.add_arguments(command)
+        command.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from models.errors import ModelsError
+
+    from service.errors import UsageError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return 2
+    logging.basicConfig(
+        level=logging.WARNING - 10 * min(args.verbose + 1, 2),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return int(args._run(args) or 0)
+    except (UsageError, ModelsError) as err:
+        print(f"occupancy {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,180 @@
+"""Pydantic models of the configuration file. Unknown keys are refused; every field is documented.
+
+Sections: ``cameras``, ``model``, ``video``, ``zenoh``, ``http``, ``store``. Defaults work: a file with
+only one camera's ``source`` runs.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+
+class Section(BaseModel):
+    """Base of every section: unknown keys are errors, values are checked on assignment too."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+
+
+class CircleRoi(Section):
+    """A circular region of interest in the camera's original pixels."""
+
+    type: Literal["circle"] = Field("circle", description="Region kind.")
+    cx: float = Field(title="Centre x", description="Centre x in original image pixels.")
+    cy: float = Field(title="Centre y", description="Centre y in original image pixels.")
+    r: float = Field(gt=0, title="Radius", description="Radius in original image pixels.")
+
+
+class PolygonRoi(Section):
+    """A polygonal region of interest; a person counts when the box centre lies inside."""
+
+    type: Literal["polygon"] = Field("polygon", description="Region kind.")
+    points: list[tuple[float, float]] = Field(
+        min_length=3, title="Vertices", description="Polygon vertices [[x, y], ...] in original image pixels."
+    )
+
+
+Roi = Annotated[CircleRoi | PolygonRoi, Field(discriminator="type")]
+
+CAMERA_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+class CameraConfig(Section):
+    """One camera (or file, or image sequence)."""
+
+    id: str = Field(title="Camera id", description="Letters, digits, '-' and '_'; used in URLs and Zenoh keys.")
+    name: str = Field("", title="Display name", description="Name shown on the dashboard; defaults to the id.")
+    source: str = Field(
+        title="Source",
+        description="rtsp://, rtsps://, http(s):// (MJPEG, HLS), a video file, an image folder or glob, "
+        "or a V4L2 device such as /dev/video0.",
+    )
+    rtsp_transport: Literal["tcp", "udp"] = Field("tcp", description="RTSP transport (TCP survives NAT and loss).")
+    loop: bool = Field(False, description="Play a file or image sequence again from the start when it ends.")
+    fps: float | None = Field(None, gt=0, le=120, description="Cap on frames taken from the source per second.")
+    roi: Roi | None = Field(None, title="Region of interest", description="Only people inside are counted.")
+    enabled: bool = Field(True, description="Set false to keep a camera in the file without running it.")
+
+    @field_validator("id")
+    @classmethod
+    def _check_id(cls, value: str) -> str:
+        if not CAMERA_ID.match(value):
+            raise ValueError("must be 1-64 letters, digits, '-' or '_'")
+        return value
+
+    @model_validator(mode="after")
+    def _default_name(self) -> CameraConfig:
+        if not self.name:
+            self.name = self.id
+        return self
+
+
+class ModelConfig(Section):
+    """The detector."""
+
+    weights: Path | None = Field(None, description="Weights file; the bundled default when empty.")
+    variant: str | None = Field(None, description="Network variant; taken from the weights file when empty.")
+    input_size: int | None = Field(
+        None, ge=64, le=2048, description="Square network input in pixels (multiple of 32); weights' own when empty."
+    )
+    backend: Literal["torch", "onnxruntime"] = Field("torch", description="Inference backend.")
+    device: str = Field("cpu", description="torch device: cpu, cuda, cuda:1 ...")
+    conf_threshold: float | None = Field(
+        None, gt=0, lt=1, description="Counting confidence threshold; the weights' own when empty."
+    )
+    nms_threshold: float | None = Field(None, gt=0, lt=1, description="ONMS IoU threshold; the weights' own when empty.")
+    detect_hz: float | None = Field(
+        None, gt=0, le=120, description="Detection passes per second per camera; as fast as possible when empty."
+    )
+    threads: int | None = Field(None, ge=1, le=256, description="torch intra-op threads; all cores when empty.")
+    smoothing_window: int = Field(5, ge=1, le=301, description="Counts in the median that gives the smoothed count.")
+
+    @field_validator("input_size")
+    @classmethod
+    def _multiple_of_32(cls, value: int | None) -> int | None:
+        if value is not None and value % 32:
+            raise ValueError("must be a multiple of 32")
+        return value
+
+
+class VideoConfig(Section):
+    """The annotated H.264 output, one encoder per camera."""
+
+    max_side: int = Field(1024, ge=160, le=4096, description="Longest side of the output in pixels (scaled down only).")
+    fps: float | None = Field(None, gt=0, le=60, description="Cap on the output frame rate; the source's when empty.")
+    bitrate_kbps: int = Field(2000, ge=100, le=50_000, description="Target bit rate in kbit/s.")
+    gop: int = Field(30, ge=1, le=600, description="Frames from one keyframe to the next (fixed GOP).")
+    preset: Literal["ultrafast", "superfast", "veryfast", "faster", "fast", "medium"] = Field(
+        "ultrafast", description="x264 preset; faster presets cost less CPU."
+    )
+    jpeg_quality: int = Field(80, ge=10, le=100, description="Quality of snapshots and the MJPEG stream.")
+
+
+class ZenohConfig(Section):
+    """Eclipse Zenoh publishing."""
+
+    enabled: bool = Field(True, description="Publish over Zenoh.")
+    mode: Literal["peer", "client", "router"] = Field("peer", description="Zenoh session mode.")
+    listen: list[str] = Field(default_factory=list, description="Endpoints to listen on, e.g. tcp/0.0.0.0:7447.")
+    connect: list[str] = Field(default_factory=list, description="Endpoints to connect to, e.g. tcp/router:7447.")
+    scouting: bool = Field(False, description="Multicast scouting for peers (off: only the endpoints above).")
+    key_prefix: str = Field("occupancy", description="First part of every key: {prefix}/{camera}/count ...")
+    publish_video: bool = Field(True, description="Publish H.264 access units on {prefix}/{camera}/video.")
+
+    @field_validator("key_prefix")
+    @classmethod
+    def _check_prefix(cls, value: str) -> str:
+        if not value or any(c in value for c in "*$?#") or value.startswith("/") or value.endswith("/"):
+            raise ValueError("must be a plain key expression without wildcards or leading/trailing '/'")
+        return value
+
+
+class HttpConfig(Section):
+    """The HTTP/WebSocket API and the web pages."""
+
+    enabled: bool = Field(True, description="Serve HTTP.")
+    host: str = Field("127.0.0.1", description="Address to bind; 0.0.0.0 for every interface.")
+    port: int = Field(8080, ge=0, le=65535, description="TCP port; 0 picks a free one.")
+    token: str | None = Field(
+        None, description="Bearer token for every API route; OCCUPANCY_TOKEN in the environment overrides."
+    )
+    open_health: bool = Field(True, description="Serve /api/v1/health without the token.")
+    open_metrics: bool = Field(False, description="Serve /metrics without the token.")
+    cors_origins: list[str] = Field(default_factory=list, description="Allowed browser origins (CORS and WebSocket).")
+    max_video_clients: int = Field(32, ge=1, le=10_000, description="Concurrent video clients per daemon.")
+    max_body_bytes: int = Field(65_536, ge=1024, description="Largest request body accepted (413 past it).")
+    shutdown_timeout_s: float = Field(3.0, gt=0, le=60, description="Grace period for open connections on exit.")
+
+
+class StoreConfig(Section):
+    """The SQLite count history."""
+
+    enabled: bool = Field(True, description="Keep a history of counts.")
+    retention_days: float = Field(30, gt=0, le=3650, description="Rows older than this are deleted.")
+    flush_interval_s: float = Field(1.0, gt=0, le=60, description="Rows are written in one batch this often.")
+
+
+class DaemonConfig(Section):
+    """The whole file."""
+
+    cameras: list[CameraConfig] = Field(default_factory=list, description="The cameras; ids must be unique.")
+    model: ModelConfig = Field(default_factory=ModelConfig, description="The detector.")
+    video: VideoConfig = Field(default_factory=VideoConfig, description="The annotated output stream.")
+    zenoh: ZenohConfig = Field(default_factory=ZenohConfig, description="Zenoh publishing.")
+    http: HttpConfig = Field(default_factory=HttpConfig, description="HTTP API and web pages.")
+    store: StoreConfig = Field(default_factory=StoreConfig, description="Count history.")
+    data_dir: Path = Field(Path("./occupancy-data"), description="Writable folder for the history database.")
+    log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="Log verbosity.")
+
+    @field_validator("cameras")
+    @classmethod
+    def _unique_ids(cls, cameras: list[CameraConfig]) -> list[CameraConfig]:
+        seen: set[str] = set()
+        for cam in cameras:
+            if cam.id in seen:
+                raise ValueError(f"camera id {cam.id!r} appears twice")
+            seen.add(cam.id)
+        return cameras

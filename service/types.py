@@ -1,0 +1,171 @@
+"""Plain data passed between the daemon's parts. Imports nothing else from ``service``.
+
+Boxes are ``[cx, cy, w, h, degrees clockwise]`` in pixels of the camera's original frame; times are
+seconds since the Unix epoch (float, UTC) unless a name says otherwise.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from typing import Protocol
+
+CameraId = str
+"""A camera's id: letters, digits, ``-`` and ``_`` (it is part of URLs and Zenoh keys)."""
+
+SCHEMA_VERSION = 1
+"""Version of the JSON documents published over Zenoh and WebSocket (field ``"v"``)."""
+
+
+def iso_utc(timestamp: float) -> str:
+    """``1700000000.25`` -> ``"2023-11-14T22:13:20.250Z"`` (ISO 8601, UTC, milliseconds)."""
+    return datetime.fromtimestamp(timestamp, tz=UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+class CameraState(enum.StrEnum):
+    """Life cycle of one camera source."""
+
+    STARTING = "starting"
+    STREAMING = "streaming"
+    STALLED = "stalled"
+    RECONNECTING = "reconnecting"
+    FAILED = "failed"
+    STOPPED = "stopped"
+
+
+@dataclass(frozen=True, slots=True)
+class Detection:
+    """One person: ``box`` is ``(cx, cy, w, h, degrees clockwise)`` in original pixels."""
+
+    box: tuple[float, float, float, float, float]
+    score: float
+
+    def to_json(self) -> dict[str, object]:
+        return {"bbox": [round(v, 2) for v in self.box], "score": round(self.score, 4)}
+
+
+@dataclass(frozen=True, slots=True)
+class CountSnapshot:
+    """The result of one detection pass on one camera frame.
+
+    ``count`` is the number of boxes after ONMS inside the region of interest; ``smoothed`` is the
+    median of the last few counts; ``frame`` is the source frame's index; ``latency_s`` is the time
+    from the frame's arrival to this result.
+    """
+
+    camera: CameraId
+    count: int
+    smoothed: float
+    timestamp: float
+    frame: int
+    detections: tuple[Detection, ...] = ()
+    latency_s: float = 0.0
+
+    def count_json(self) -> dict[str, object]:
+        """The contract's count document: ``{"v", "camera", "count", "smoothed", "timestamp", "frame"}``."""
+        return {
+            "v": SCHEMA_VERSION,
+            "camera": self.camera,
+            "count": self.count,
+            "smoothed": self.smoothed,
+            "timestamp": iso_utc(self.timestamp),
+            "frame": self.frame,
+        }
+
+    def detections_json(self) -> dict[str, object]:
+        """The contract's detections document (boxes and scores)."""
+        return {
+            "v": SCHEMA_VERSION,
+            "camera": self.camera,
+            "timestamp": iso_utc(self.timestamp),
+            "frame": self.frame,
+            "detections": [d.to_json() for d in self.detections],
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class CameraStatus:
+    """A camera's state, published when it changes. ``detail`` never holds credentials."""
+
+    camera: CameraId
+    state: CameraState
+    timestamp: float
+    detail: str = ""
+    reconnects: int = 0
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "v": SCHEMA_VERSION,
+            "camera": self.camera,
+            "state": self.state.value,
+            "timestamp": iso_utc(self.timestamp),
+            "detail": self.detail,
+            "reconnects": self.reconnects,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class VideoFormat:
+    """What a consumer needs to start decoding a camera's H.264 stream.
+
+    ``sps``/``pps`` are raw NAL units (no start code); ``codec`` is the RFC 6381 string for MSE,
+    for example ``"avc1.64001f"``; ``time_base`` is the pts unit in seconds (``1/90000``).
+    """
+
+    width: int
+    height: int
+    fps: float
+    sps: bytes
+    pps: bytes
+    codec: str
+    time_base: float = 1 / 90000
+
+
+@dataclass(frozen=True, slots=True)
+class VideoSample:
+    """One H.264 access unit in Annex-B form; a keyframe carries SPS and PPS before its slices.
+
+    ``pts`` counts ``VideoFormat.time_base`` units; ``timestamp`` is wall-clock encode time.
+    """
+
+    camera: CameraId
+    data: bytes
+    pts: int
+    keyframe: bool
+    timestamp: float
+    sequence: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class CameraInfo:
+    """A configured camera as the API shows it. ``source`` is the URL with credentials removed."""
+
+    id: CameraId
+    name: str
+    source: str
+    roi: dict[str, object] | None = None
+    tags: tuple[str, ...] = field(default_factory=tuple)
+
+
+@dataclass(frozen=True, slots=True)
+class HistoryPoint:
+    """One bucket of a camera's count history: ``start`` is the bucket's first second (epoch)."""
+
+    start: float
+    count: float
+    """Mean raw count in the bucket (the raw count itself when the bucket is one row)."""
+    smoothed: float
+    minimum: int
+    maximum: int
+    samples: int
+
+
+class HistoryReader(Protocol):
+    """Read side of the history store, as the API and the Zenoh queryable use it."""
+
+    def query(
+        self, camera: CameraId, since: float, until: float, step: float | None = None, limit: int = 10_000
+    ) -> list[HistoryPoint]:
+        """Points with ``since <= start < until``; ``step`` seconds per bucket (None: raw rows)."""
+        ...
