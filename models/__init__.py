@@ -28,7 +28,20 @@ _EXPORTS: dict[str, str] = {
     "build_model": "models.net",
 }
 
-__all__ = sorted(_EXPORTS)
+__all__ = [  # noqa: RUF022 - grouped like _EXPORTS
+    "BOX_DIM",
+    "box_corners",
+    "box_area",
+    "normalize_angle",
+    "rotated_iou",
+    "onms",
+    "DataError",
+    "WeightsError",
+    "load_detector",
+    "Detector",
+    "Detections",
+    "build_model",
+]
 
 if TYPE_CHECKING:
     from models.boxes import BOX_DIM, box_area, box_corners, normalize_angle

@@ -115,8 +115,6 @@ class CameraHub:
     """Measured source frame rate (frames per second, smoothed)."""
     detect_hz: float = 0.0
     """Measured detection rate on this camera (passes per second, smoothed)."""
-    latency_observer: Callable[[float], None] | None = None
-    """Set by the metrics exporter: called with each frame-to-count latency in seconds."""
 
     def __post_init__(self) -> None:
         cam = self.info.id

@@ -56,7 +56,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     from models.errors import ModelsError
-
     from service.errors import UsageError
 
     parser = build_parser()

@@ -45,16 +45,24 @@ CAMERA_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 class CameraConfig(Section):
     """One camera (or file, or image sequence)."""
 
-    id: str = Field(title="Camera id", description="Letters, digits, '-' and '_'; used in URLs and Zenoh keys.")
-    name: str = Field("", title="Display name", description="Name shown on the dashboard; defaults to the id.")
+    id: str = Field(
+        title="Camera id", description="Letters, digits, '-' and '_'; used in URLs and Zenoh keys."
+    )
+    name: str = Field(
+        "", title="Display name", description="Name shown on the dashboard; defaults to the id."
+    )
     source: str = Field(
         title="Source",
         description="rtsp://, rtsps://, http(s):// (MJPEG, HLS), a video file, an image folder or glob, "
         "or a V4L2 device such as /dev/video0.",
     )
-    rtsp_transport: Literal["tcp", "udp"] = Field("tcp", description="RTSP transport (TCP survives NAT and loss).")
+    rtsp_transport: Literal["tcp", "udp"] = Field(
+        "tcp", description="RTSP transport (TCP survives NAT and loss)."
+    )
     loop: bool = Field(False, description="Play a file or image sequence again from the start when it ends.")
-    fps: float | None = Field(None, gt=0, le=120, description="Cap on frames taken from the source per second.")
+    fps: float | None = Field(
+        None, gt=0, le=120, description="Cap on frames taken from the source per second."
+    )
     roi: Roi | None = Field(None, title="Region of interest", description="Only people inside are counted.")
     enabled: bool = Field(True, description="Set false to keep a camera in the file without running it.")
 
@@ -78,19 +86,31 @@ class ModelConfig(Section):
     weights: Path | None = Field(None, description="Weights file; the bundled default when empty.")
     variant: str | None = Field(None, description="Network variant; taken from the weights file when empty.")
     input_size: int | None = Field(
-        None, ge=64, le=2048, description="Square network input in pixels (multiple of 32); weights' own when empty."
+        None,
+        ge=64,
+        le=2048,
+        description="Square network input in pixels (multiple of 32); weights' own when empty.",
     )
     backend: Literal["torch", "onnxruntime"] = Field("torch", description="Inference backend.")
     device: str = Field("cpu", description="torch device: cpu, cuda, cuda:1 ...")
     conf_threshold: float | None = Field(
         None, gt=0, lt=1, description="Counting confidence threshold; the weights' own when empty."
     )
-    nms_threshold: float | None = Field(None, gt=0, lt=1, description="ONMS IoU threshold; the weights' own when empty.")
-    detect_hz: float | None = Field(
-        None, gt=0, le=120, description="Detection passes per second per camera; as fast as possible when empty."
+    nms_threshold: float | None = Field(
+        None, gt=0, lt=1, description="ONMS IoU threshold; the weights' own when empty."
     )
-    threads: int | None = Field(None, ge=1, le=256, description="torch intra-op threads; all cores when empty.")
-    smoothing_window: int = Field(5, ge=1, le=301, description="Counts in the median that gives the smoothed count.")
+    detect_hz: float | None = Field(
+        None,
+        gt=0,
+        le=120,
+        description="Detection passes per second per camera; as fast as possible when empty.",
+    )
+    threads: int | None = Field(
+        None, ge=1, le=256, description="torch intra-op threads; all cores when empty."
+    )
+    smoothing_window: int = Field(
+        5, ge=1, le=301, description="Counts in the median that gives the smoothed count."
+    )
 
     @field_validator("input_size")
     @classmethod
@@ -103,8 +123,12 @@ class ModelConfig(Section):
 class VideoConfig(Section):
     """The annotated H.264 output, one encoder per camera."""
 
-    max_side: int = Field(1024, ge=160, le=4096, description="Longest side of the output in pixels (scaled down only).")
-    fps: float | None = Field(None, gt=0, le=60, description="Cap on the output frame rate; the source's when empty.")
+    max_side: int = Field(
+        1024, ge=160, le=4096, description="Longest side of the output in pixels (scaled down only)."
+    )
+    fps: float | None = Field(
+        None, gt=0, le=60, description="Cap on the output frame rate; the source's when empty."
+    )
     bitrate_kbps: int = Field(2000, ge=100, le=50_000, description="Target bit rate in kbit/s.")
     gop: int = Field(30, ge=1, le=600, description="Frames from one keyframe to the next (fixed GOP).")
     preset: Literal["ultrafast", "superfast", "veryfast", "faster", "fast", "medium"] = Field(
@@ -118,8 +142,12 @@ class ZenohConfig(Section):
 
     enabled: bool = Field(True, description="Publish over Zenoh.")
     mode: Literal["peer", "client", "router"] = Field("peer", description="Zenoh session mode.")
-    listen: list[str] = Field(default_factory=list, description="Endpoints to listen on, e.g. tcp/0.0.0.0:7447.")
-    connect: list[str] = Field(default_factory=list, description="Endpoints to connect to, e.g. tcp/router:7447.")
+    listen: list[str] = Field(
+        default_factory=list, description="Endpoints to listen on, e.g. tcp/0.0.0.0:7447."
+    )
+    connect: list[str] = Field(
+        default_factory=list, description="Endpoints to connect to, e.g. tcp/router:7447."
+    )
     scouting: bool = Field(False, description="Multicast scouting for peers (off: only the endpoints above).")
     key_prefix: str = Field("occupancy", description="First part of every key: {prefix}/{camera}/count ...")
     publish_video: bool = Field(True, description="Publish H.264 access units on {prefix}/{camera}/video.")
@@ -143,10 +171,14 @@ class HttpConfig(Section):
     )
     open_health: bool = Field(True, description="Serve /api/v1/health without the token.")
     open_metrics: bool = Field(False, description="Serve /metrics without the token.")
-    cors_origins: list[str] = Field(default_factory=list, description="Allowed browser origins (CORS and WebSocket).")
+    cors_origins: list[str] = Field(
+        default_factory=list, description="Allowed browser origins (CORS and WebSocket)."
+    )
     max_video_clients: int = Field(32, ge=1, le=10_000, description="Concurrent video clients per daemon.")
     max_body_bytes: int = Field(65_536, ge=1024, description="Largest request body accepted (413 past it).")
-    shutdown_timeout_s: float = Field(3.0, gt=0, le=60, description="Grace period for open connections on exit.")
+    shutdown_timeout_s: float = Field(
+        3.0, gt=0, le=60, description="Grace period for open connections on exit."
+    )
 
 
 class StoreConfig(Section):
