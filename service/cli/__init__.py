@@ -1,8 +1,8 @@
-"""The ``occupancy`` console script: one sub-command per module in this package.
+"""The ``occupancy`` console script: one sub-command per module, loaded only when it runs.
 
 Exit codes: 0 ok; 2 bad usage or bad input, with one line on stderr saying what and where; 1 any
 other failure. Each command module defines ``add_arguments(parser)`` and ``run(args) -> int`` and
-keeps heavy imports (torch, av, fastapi) inside ``run`` so that ``--help`` stays fast.
+keeps heavy imports (torch, av, fastapi) inside ``run``.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import argparse
 import importlib
 import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import NoReturn
 
 # command -> (module, one-line help); explicit and ordered.
@@ -37,20 +37,24 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog="occupancy", description=__doc__.splitlines()[0] if __doc__ else None)
+def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
+    """The parser, with only the sub-command named in ``argv`` imported and filled in.
+
+    ``--help`` lists every command from ``COMMANDS`` without importing any of them.
+    """
+    parser = OneLineParser(
+        prog="occupancy",
+        description="Count people under ceiling fisheye cameras and stream what they see.",
+    )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
+    chosen = next((a for a in argv if not a.startswith("-")), None)
     for name, (module_name, help_text) in COMMANDS.items():
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as err:
-            if err.name != module_name:
-                raise
-            continue  # not built in this installation
         command = sub.add_parser(name, help=help_text, description=help_text)
-        module.add_arguments(command)
-        command.set_defaults(_run=module.run)
+        if name == chosen:
+            module = importlib.import_module(module_name)
+            module.add_arguments(command)
+            command.set_defaults(_run=module.run)
     return parser
 
 
@@ -58,7 +62,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from models.errors import ModelsError
     from service.errors import UsageError
 
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help(sys.stderr)
@@ -67,8 +72,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.WARNING - 10 * min(args.verbose + 1, 2),
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
+    run: Callable[[argparse.Namespace], int | None] = args._run
     try:
-        return int(args._run(args) or 0)
+        return int(run(args) or 0)
     except (UsageError, ModelsError) as err:
         print(f"occupancy {args.command}: error: {err}", file=sys.stderr)
         return 2

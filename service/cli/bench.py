@@ -1,7 +1,8 @@
-"""``occupancy bench TARGET``: speed figures printed as a table, or JSON with ``--json``.
+"""``occupancy bench TARGET [OPTIONS]``: speed figures printed as a table, or JSON with ``--json``.
 
-Each target lives in ``service.bench.<target>`` with ``add_arguments(parser)`` and ``run(args)``.
-Figures are medians of several runs, with a baseline measured in the same process.
+Each target lives in ``service.bench.<target>`` with ``add_arguments(parser)`` and ``run(args)``;
+only the chosen one is imported. Figures are medians of several runs, with a baseline measured in the
+same process.
 """
 
 from __future__ import annotations
@@ -19,18 +20,16 @@ TARGETS: dict[str, tuple[str, str]] = {
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="target", metavar="TARGET", required=True, parser_class=type(parser))
-    for name, (module_name, help_text) in TARGETS.items():
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as err:
-            if err.name != module_name:
-                raise
-            continue  # not built in this installation
-        target = sub.add_parser(name, help=help_text, description=help_text)
-        module.add_arguments(target)
-        target.set_defaults(_bench=module.run)
+    parser.epilog = "targets: " + "; ".join(f"{k}: {v[1]}" for k, v in TARGETS.items())
+    parser.add_argument("target", choices=list(TARGETS), help="what to measure")
+    parser.add_argument("options", nargs=argparse.REMAINDER, help="the target's options (TARGET --help)")
 
 
 def run(args: argparse.Namespace) -> int:
-    return int(args._bench(args) or 0)
+    from service.cli import OneLineParser
+
+    module_name, help_text = TARGETS[args.target]
+    parser = OneLineParser(prog=f"occupancy bench {args.target}", description=help_text)
+    module = importlib.import_module(module_name)
+    module.add_arguments(parser)
+    return int(module.run(parser.parse_args(args.options)) or 0)
