@@ -1,0 +1,13 @@
+"""Publishers: the daemon's outputs that read the hub (``service.hub``) and never touch the pipeline.
+
+- :mod:`service.publishers.zenoh` - ``ZenohPublisher``: counts, detections, status and H.264 video
+  over Eclipse Zenoh, with queryables for the latest count and the history.
+- :mod:`service.publishers.zenoh_session` - session configuration and a session kept open with
+  retry and backoff (also used by ``occupancy aggregate``).
+- :mod:`service.publishers.zenoh_wire` - what goes on the wire: the video attachment and the
+  history query's parameters and reply.
+- :mod:`service.publishers.buffers` - the bounded hand-over buffers between the frame path and the
+  publisher threads.
+
+Nothing is imported here so that ``import service.publishers`` stays cheap.
+"""

@@ -1,0 +1,184 @@
+"""A Zenoh session that is opened, and kept, by a thread of its own.
+
+``zenoh.open`` in client mode fails at once when no router answers, and peers or routers fail when
+a listen endpoint is taken; the daemon must not exit for that. :class:`SessionKeeper` retries with
+capped exponential backoff and jitter until it succeeds, then watches the session's neighbours
+(every router, peer or client it has a transport to, polled): when one it has not seen appears (a
+restarted router has a new id), it calls ``on_neighbours`` so that owners can publish their latest
+state again. Once open, a zenoh session reconnects to its endpoints by itself (``connect/retry``
+below); the keeper never reopens it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import random
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+import zenoh
+
+from service.config.model import ZenohConfig
+
+log = logging.getLogger(__name__)
+
+CONNECT_TIMEOUT_MS = 1000
+"""How long one client ``zenoh.open`` waits for a router before the keeper backs off and retries."""
+
+
+def session_config(cfg: ZenohConfig, *, connect_timeout_ms: int = CONNECT_TIMEOUT_MS) -> zenoh.Config:
+    """``ZenohConfig`` -> ``zenoh.Config`` (mode, endpoints, scouting, reconnect behaviour).
+
+    ``connect/exit_on_failure`` is off, so peers and routers open even when their connect endpoints
+    are down and keep dialling them; ``connect/retry`` makes every mode redial a lost endpoint every
+    0.25 s growing to 2 s.
+    """
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(cfg.mode))
+    if cfg.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
+    if cfg.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(cfg.scouting)))
+    conf.insert_json5("connect/exit_on_failure", "false")
+    conf.insert_json5("connect/timeout_ms", json.dumps(int(connect_timeout_ms)))
+    conf.insert_json5(
+        "connect/retry",
+        json.dumps({"period_init_ms": 250, "period_max_ms": 2000, "period_increase_factor": 2}),
+    )
+    return conf
+
+
+def backoff_delays(
+    initial_s: float, max_s: float, *, jitter: float = 0.2, rng: random.Random | None = None
+) -> Iterator[float]:
+    """Yield ``initial_s, 2*initial_s, ...`` capped at ``max_s``, each scaled by ``1 +- jitter``."""
+    rand = rng or random.Random()
+    delay = initial_s
+    while True:
+        yield delay * (1.0 + rand.uniform(-jitter, jitter))
+        delay = min(max_s, delay * 2.0)
+
+
+class SessionKeeper:
+    """Open a session in a thread (retrying), hand it to ``on_open``, watch neighbours, close it.
+
+    ``on_open(session)`` declares what the owner needs; if it raises, the session is closed and the
+    keeper retries. ``on_neighbours()`` is called (on the keeper's thread) each time a router or peer
+    not seen before is connected, including the first one.
+    """
+
+    def __init__(
+        self,
+        make_config: Callable[[], zenoh.Config],
+        *,
+        name: str,
+        on_open: Callable[[zenoh.Session], None],
+        on_neighbours: Callable[[], None] | None = None,
+        retry_initial_s: float = 0.5,
+        retry_max_s: float = 5.0,
+        poll_s: float = 0.25,
+    ) -> None:
+        self._make_config = make_config
+        self._name = name
+        self._on_open = on_open
+        self._on_neighbours = on_neighbours
+        self._retry = (retry_initial_s, retry_max_s)
+        self._poll_s = poll_s
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+        self.session: zenoh.Session | None = None
+        self.opened = threading.Event()
+        self.open_attempts = 0
+        self.open_failures = 0
+        self.last_error: str | None = None
+        self.neighbour_changes = 0
+        self.neighbours: frozenset[str] = frozenset()
+
+    def start(self) -> None:
+        if self._thread is not None:
+            raise RuntimeError("SessionKeeper already started")
+        self._thread = threading.Thread(target=self._run, name=f"{self._name}-session", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        delays = backoff_delays(*self._retry)
+        while not self._stop.is_set():
+            session = self._try_open()
+            if session is not None:
+                break
+            delay = next(delays)
+            log.warning(
+                "%s: zenoh session not open (%s); retrying in %.1f s", self._name, self.last_error, delay
+            )
+            if self._stop.wait(delay):
+                return
+        else:
+            return
+        log.info("%s: zenoh session open (zid %s)", self._name, session.zid())
+        seen: set[str] = set()
+        while not self._stop.wait(self._poll_s):
+            try:
+                now = {str(t.zid) for t in session.info.transports()}  # routers, peers and clients
+            except Exception as err:  # a closed session: nothing more to watch
+                log.debug("%s: session info failed: %s", self._name, err)
+                return
+            self.neighbours = frozenset(now)
+            if now - seen:
+                seen |= now
+                self.neighbour_changes += 1
+                log.info("%s: connected to %s", self._name, ", ".join(sorted(now)))
+                if self._on_neighbours is not None:
+                    try:
+                        self._on_neighbours()
+                    except Exception:
+                        log.exception("%s: on_neighbours failed", self._name)
+
+    def _try_open(self) -> zenoh.Session | None:
+        self.open_attempts += 1
+        try:
+            session = zenoh.open(self._make_config())
+        except Exception as err:
+            self.open_failures += 1
+            self.last_error = str(err).split(" at /", 1)[0]
+            return None
+        try:
+            with self._lock:
+                if self._stop.is_set():
+                    raise RuntimeError("closing")
+                self.session = session
+            self._on_open(session)
+        except Exception as err:
+            self.open_failures += 1
+            self.last_error = f"setup failed: {err}"
+            if not self._stop.is_set():
+                log.exception("%s: session setup failed", self._name)
+            with self._lock:
+                self.session = None
+            _close_quietly(session)
+            return None
+        self.last_error = None
+        self.opened.set()
+        return session
+
+    def close(self, timeout: float = 2.0) -> None:
+        """Stop retrying and close the session; returns within about ``timeout`` seconds."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+        with self._lock:
+            session, self.session = self.session, None
+        if session is not None:
+            started = time.monotonic()
+            _close_quietly(session)
+            log.debug("%s: session closed in %.3f s", self._name, time.monotonic() - started)
+
+
+def _close_quietly(session: zenoh.Session) -> None:
+    try:
+        session.close()
+    except Exception as err:
+        log.debug("closing a zenoh session failed: %s", err)

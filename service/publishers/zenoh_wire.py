@@ -1,0 +1,158 @@
+"""What the Zenoh side puts on the wire, apart from the JSON documents in ``service.types``.
+
+Video attachment (``{prefix}/{camera}/video``): 26 bytes, little-endian, ``struct`` format
+``"<BBqQd"``::
+
+    offset  size  field
+    0       1     version      (1)
+    1       1     flags        bit 0: keyframe (SPS and PPS precede the slices); other bits 0
+    2       8     pts          int64, units of VideoFormat.time_base (1/90000 s)
+    10      8     sequence     uint64, the encoder's access-unit counter (a gap means a drop)
+    18      8     timestamp    float64, wall-clock encode time, seconds since the epoch (UTC)
+
+A reader must check ``version`` and ignore trailing bytes (a later version may append fields).
+
+History query (``{prefix}/{camera}/history?since=..;until=..;step=..;limit=..``): times are epoch
+seconds or ISO 8601 (no offset means UTC); ``until`` defaults to now, ``since`` to ``until`` - 1 h,
+``step`` (seconds per bucket) to raw rows, ``limit`` to 1000 (at most 10000). The reply is one JSON
+document ``{"v", "camera", "since", "until", "step", "points": [{"start", "t", "count", "smoothed",
+"min", "max", "samples"}, ...]}`` (the same as ``GET /api/v1/cameras/{id}/history``); a bad
+parameter gets ``reply_err`` with ``{"v", "error", "detail"}``.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from dataclasses import dataclass
+from datetime import UTC, datetime
+
+from service.types import SCHEMA_VERSION, CameraId, HistoryPoint, VideoSample, iso_utc
+
+VIDEO_ATTACHMENT = struct.Struct("<BBqQd")
+VIDEO_ATTACHMENT_VERSION = 1
+FLAG_KEYFRAME = 0x01
+
+HISTORY_DEFAULT_WINDOW_S = 3600.0
+HISTORY_DEFAULT_LIMIT = 1000
+HISTORY_MAX_LIMIT = 10_000
+
+
+@dataclass(frozen=True, slots=True)
+class VideoAttachment:
+    """The decoded attachment of one video sample."""
+
+    pts: int
+    keyframe: bool
+    sequence: int
+    timestamp: float
+    version: int = VIDEO_ATTACHMENT_VERSION
+
+
+def encode_video_attachment(sample: VideoSample) -> bytes:
+    """``VideoSample`` -> the 26-byte attachment described in the module docstring."""
+    flags = FLAG_KEYFRAME if sample.keyframe else 0
+    return VIDEO_ATTACHMENT.pack(
+        VIDEO_ATTACHMENT_VERSION, flags, sample.pts, sample.sequence & 0xFFFF_FFFF_FFFF_FFFF, sample.timestamp
+    )
+
+
+def decode_video_attachment(data: bytes) -> VideoAttachment:
+    """The inverse of :func:`encode_video_attachment`; ``ValueError`` if too short or a newer major."""
+    if len(data) < VIDEO_ATTACHMENT.size:
+        raise ValueError(f"video attachment has {len(data)} bytes, expected {VIDEO_ATTACHMENT.size}")
+    version, flags, pts, sequence, timestamp = VIDEO_ATTACHMENT.unpack_from(data)
+    if version != VIDEO_ATTACHMENT_VERSION:
+        raise ValueError(f"video attachment version {version} is not supported")
+    return VideoAttachment(pts, bool(flags & FLAG_KEYFRAME), sequence, timestamp, version)
+
+
+class BadQuery(ValueError):
+    """A query parameter is malformed; the message says which and why."""
+
+
+@dataclass(frozen=True, slots=True)
+class HistoryRequest:
+    since: float
+    until: float
+    step: float | None
+    limit: int
+
+
+def parse_time(name: str, text: str) -> float:
+    """``"1767268800"`` or ``"2026-01-01T12:00:00Z"`` -> epoch seconds; :class:`BadQuery` otherwise."""
+    value = text.strip()
+    try:
+        seconds = float(value)
+    except ValueError:
+        try:
+            parsed = datetime.fromisoformat(value)
+        except ValueError:
+            raise BadQuery(f"{name}: {text!r} is neither an ISO 8601 time nor epoch seconds") from None
+        if parsed.tzinfo is None:
+            parsed = parsed.replace(tzinfo=UTC)
+        seconds = parsed.timestamp()
+    if not math.isfinite(seconds) or not 0 <= seconds < 1e11:
+        raise BadQuery(f"{name}: {text!r} is out of range")
+    return seconds
+
+
+def parse_history_request(params: dict[str, str], *, now: float | None = None) -> HistoryRequest:
+    """The history query's parameters (see the module docstring) -> a checked request."""
+    unknown = sorted(
+        set(params) - {"since", "until", "step", "limit"} - {k for k in params if k.startswith("_")}
+    )
+    if unknown:
+        raise BadQuery(f"unknown parameter(s) {', '.join(unknown)}; expected since, until, step, limit")
+    until = parse_time("until", params["until"]) if params.get("until") else (now or time.time())
+    since = parse_time("since", params["since"]) if params.get("since") else until - HISTORY_DEFAULT_WINDOW_S
+    if since >= until:
+        raise BadQuery(f"since ({iso_utc(since)}) must be before until ({iso_utc(until)})")
+    step: float | None = None
+    if params.get("step"):
+        try:
+            step = float(params["step"])
+        except ValueError:
+            raise BadQuery(f"step: {params['step']!r} is not a number of seconds") from None
+        if not math.isfinite(step) or not 0 < step <= 86_400 * 366:
+            raise BadQuery(f"step: {params['step']!r} must be > 0 and at most a year in seconds")
+    limit = HISTORY_DEFAULT_LIMIT
+    if params.get("limit"):
+        try:
+            limit = int(params["limit"])
+        except ValueError:
+            raise BadQuery(f"limit: {params['limit']!r} is not an integer") from None
+        if not 1 <= limit <= HISTORY_MAX_LIMIT:
+            raise BadQuery(f"limit: must be between 1 and {HISTORY_MAX_LIMIT}")
+    return HistoryRequest(since, until, step, limit)
+
+
+def history_document(
+    camera: CameraId, request: HistoryRequest, points: list[HistoryPoint]
+) -> dict[str, object]:
+    """The history reply (same fields as the HTTP history document, plus ``"v"``)."""
+    return {
+        "v": SCHEMA_VERSION,
+        "camera": camera,
+        "since": iso_utc(request.since),
+        "until": iso_utc(request.until),
+        "step": request.step,
+        "points": [
+            {
+                "start": iso_utc(p.start),
+                "t": p.start,
+                "count": p.count,
+                "smoothed": p.smoothed,
+                "min": p.minimum,
+                "max": p.maximum,
+                "samples": p.samples,
+            }
+            for p in points
+        ],
+    }
+
+
+def error_document(error: str, detail: str) -> dict[str, object]:
+    """The payload of a ``reply_err``: ``{"v", "error": short code, "detail": one line}``."""
+    return {"v": SCHEMA_VERSION, "error": error, "detail": detail}

@@ -1,0 +1,193 @@
+"""Zenoh faults on loopback: no router at start, a router killed and restarted, a slow subscriber."""
+
+from __future__ import annotations
+
+import statistics
+import threading
+import time
+
+import pytest
+from conftest import Collector, RouterProcess, free_port, open_session, wait_until
+
+from service.config.model import ZenohConfig
+from service.hub import Hub
+from service.publishers.zenoh import ZenohPublisher
+from service.types import CameraInfo, CountSnapshot, VideoSample
+
+pytestmark = pytest.mark.timeout(90)
+
+
+def make_hub(*cams: str) -> Hub:
+    return Hub([CameraInfo(id=c, name=c, source=f"file:{c}.mp4") for c in cams])
+
+
+def snap(cam: str, count: int, frame: int) -> CountSnapshot:
+    return CountSnapshot(cam, count, float(count), time.time(), frame)
+
+
+def test_no_router_at_start_keeps_retrying_then_publishes_the_latest_count() -> None:
+    router = RouterProcess(free_port())
+    hub = make_hub("cam0")
+    cfg = ZenohConfig(mode="client", connect=[router.endpoint], publish_video=False)
+    pub = ZenohPublisher(hub, cfg, retry_initial_s=0.2, retry_max_s=0.5)
+    started = time.monotonic()
+    pub.start()
+    assert time.monotonic() - started < 0.5, "start() must not wait for the network"
+    cam = hub.get("cam0")
+    assert cam is not None
+    try:
+        for frame in range(20):  # the pipeline keeps going while nothing is reachable
+            cam.counts.publish(snap("cam0", 6, frame))
+        assert wait_until(lambda: pub.stats()["session_open_failures"] >= 2, 10)
+        assert not pub.connected
+        router.start()
+        subscriber = open_session("client", connect=[router.endpoint])
+        got = Collector()
+        sub = subscriber.declare_subscriber("occupancy/*/count", got)
+        try:
+            # no new count from the pipeline: the latest one is published again once connected
+            assert got.wait_for(lambda: bool(got.on("/count")), 15), pub.stats()
+            assert got.json_on("/count")[-1]["frame"] == 19
+            assert pub.stats()["republished"] >= 1
+        finally:
+            sub.undeclare()
+            subscriber.close()
+    finally:
+        pub.close()
+        router.stop()
+
+
+def test_router_killed_and_restarted_publishing_resumes_by_itself() -> None:
+    router = RouterProcess(free_port()).start()
+    hub = make_hub("cam0")
+    cfg = ZenohConfig(mode="client", connect=[router.endpoint], publish_video=False)
+    pub = ZenohPublisher(hub, cfg, republish_s=0).start()  # reconnect detection only, no heartbeat
+    cam = hub.get("cam0")
+    assert cam is not None
+    try:
+        assert wait_until(lambda: pub.connected, 10)
+        router.kill()  # SIGKILL: no goodbye on the link
+        for frame in range(5):
+            cam.counts.publish(snap("cam0", 2, frame))  # published into the void, never blocks
+        router.start()
+        subscriber = open_session("client", connect=[router.endpoint])
+        got = Collector()
+        sub = subscriber.declare_subscriber("occupancy/*/count", got)
+        try:
+            assert got.wait_for(lambda: bool(got.on("/count")), 15), pub.stats()
+            assert got.json_on("/count")[-1]["frame"] == 4  # the latest count, published again
+            cam.counts.publish(snap("cam0", 8, 5))
+            assert got.wait_for(lambda: any(d["frame"] == 5 for d in got.json_on("/count")), 5)
+            assert pub.stats()["neighbour_changes"] >= 2
+        finally:
+            sub.undeclare()
+            subscriber.close()
+    finally:
+        started = time.monotonic()
+        pub.close()
+        close_s = time.monotonic() - started
+        router.stop()
+    assert close_s < 3.5
+
+
+def test_slow_subscriber_never_stalls_the_hub() -> None:
+    """A subscriber whose callback sleeps: hub publishes (the pipeline's side) stay microseconds."""
+    port = free_port()
+    hub = make_hub("cam0")
+    cfg = ZenohConfig(mode="peer", listen=[f"tcp/127.0.0.1:{port}"])
+    release = threading.Event()
+    slow_session = open_session("peer", connect=[f"tcp/127.0.0.1:{port}"])
+    slow = Collector(on_sample=lambda _s: release.wait(0.5))  # 0.5 s per sample
+    pub = ZenohPublisher(hub, cfg, video_buffer=4).start()
+    sub = slow_session.declare_subscriber("occupancy/**", slow)
+    cam = hub.get("cam0")
+    assert cam is not None
+    durations: list[float] = []
+    try:
+        assert wait_until(lambda: pub.connected, 10)
+        time.sleep(0.3)
+        payload = bytes(200_000)  # a large access unit so that queues fill fast
+        for i in range(300):  # 15 fps for 20 s of video compressed into a burst
+            t0 = time.perf_counter()
+            cam.video.publish(
+                VideoSample("cam0", payload, pts=i * 6000, keyframe=i % 30 == 0, timestamp=0, sequence=i)
+            )
+            cam.counts.publish(snap("cam0", i % 5, i))
+            durations.append(time.perf_counter() - t0)
+            time.sleep(0.002)
+        stats = pub.stats()
+    finally:
+        release.set()
+        sub.undeclare()
+        slow_session.close()
+        pub.close()
+    median_us = statistics.median(durations) * 1e6
+    worst_ms = max(durations) * 1e3
+    print(
+        f"hub publish (video+count) with a sleeping subscriber: median {median_us:.0f} us, max {worst_ms:.1f} ms"
+    )
+    assert worst_ms < 100, "a hub publish waited on the network"
+    assert len(slow.samples) < 300, "the subscriber was slow, so most samples cannot have arrived"
+    assert stats["video_dropped"] + stats["counts_coalesced"] > 0, stats
+
+
+SUBSCRIBER = """
+import json, sys, time, zenoh
+conf = zenoh.Config()
+conf.insert_json5("mode", '"client"')
+conf.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+conf.insert_json5("scouting/multicast/enabled", "false")
+session = zenoh.open(conf)
+sub = session.declare_subscriber("occupancy/**", lambda s: None)
+print("up", flush=True)
+time.sleep(600)
+"""
+
+
+def test_dead_subscriber_behind_a_router_never_stalls_the_hub() -> None:
+    """A subscriber process frozen with SIGSTOP (its socket open, reading nothing) while video flows."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    router = RouterProcess(free_port()).start()
+    frozen = subprocess.Popen(
+        [sys.executable, "-c", SUBSCRIBER, router.endpoint],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    assert frozen.stdout is not None and frozen.stdout.readline().startswith("up")
+    hub = make_hub("cam0")
+    pub = ZenohPublisher(hub, ZenohConfig(mode="client", connect=[router.endpoint])).start()
+    healthy_session = open_session("client", connect=[router.endpoint])
+    healthy = Collector()
+    sub = healthy_session.declare_subscriber("occupancy/*/count", healthy)
+    cam = hub.get("cam0")
+    assert cam is not None
+    durations: list[float] = []
+    try:
+        assert wait_until(lambda: pub.connected, 10)
+        time.sleep(0.5)
+        os.kill(frozen.pid, signal.SIGSTOP)
+        payload = bytes(200_000)
+        for i in range(150):  # 30 fps for 5 s: 30 MB toward a reader that reads nothing
+            t0 = time.perf_counter()
+            cam.video.publish(VideoSample("cam0", payload, i * 3000, i % 30 == 0, time.time(), i))
+            cam.counts.publish(snap("cam0", i % 5, i))
+            durations.append(time.perf_counter() - t0)
+            time.sleep(1 / 30)
+        assert healthy.wait_for(lambda: any(d["frame"] >= 140 for d in healthy.json_on("/count")), 10), (
+            pub.stats(),
+            len(healthy.samples),
+        )
+    finally:
+        os.kill(frozen.pid, signal.SIGKILL)
+        frozen.wait(5)
+        sub.undeclare()
+        healthy_session.close()
+        pub.close()
+        router.stop()
+    print(f"hub publish with a frozen subscriber: max {max(durations) * 1e3:.2f} ms; {pub.stats()}")
+    assert max(durations) < 0.1
