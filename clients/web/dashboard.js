@@ -1,0 +1,187 @@
+// The dashboard ("/"): a card per camera (live count, smoothed count, state, thumbnail, last hour)
+// and the building total. Live updates come from each camera's events WebSocket (CameraFeed),
+// with HTTP polling while a socket is down.
+
+import { ApiError, apiUrl, cameraPath, getJson } from "./api.js";
+import { CountChart } from "./chart.js";
+import { CameraFeed } from "./events.js";
+
+const THUMB_MS = 2000;
+const HISTORY_RELOAD_MS = 5 * 60 * 1000;
+const HISTORY_STEP_S = 60;
+
+const grid = document.getElementById("cameras");
+const totalEl = document.querySelector("[data-total]");
+const linkEl = document.querySelector("[data-link]");
+const clockEl = document.querySelector("[data-clock]");
+const cards = new Map();
+
+function fmtCount(value) {
+  return value === null || value === undefined ? "–" : String(Math.round(value));
+}
+
+function updateTotal() {
+  let total = 0;
+  let known = 0;
+  for (const card of cards.values()) {
+    if (typeof card.count === "number") {
+      total += card.count;
+      known += 1;
+    }
+  }
+  totalEl.textContent = known ? String(total) : "–";
+  const links = [...cards.values()].map((c) => c.link);
+  const link = ["offline", "polling", "connecting"].find((l) => links.includes(l)) || "live";
+  linkEl.textContent = link;
+  linkEl.dataset.link = link;
+}
+
+class Card {
+  constructor(cam) {
+    this.id = cam.id;
+    this.count = cam.count;
+    this.state = cam.state;
+    this.link = "connecting";
+    const el = document.createElement("article");
+    el.className = "card";
+    el.dataset.camera = cam.id;
+    el.innerHTML = `
+      <a class="thumb" aria-label="Open the live view">
+        <img alt="" decoding="async">
+        <span class="thumb-hint">live view ▸</span>
+      </a>
+      <div class="card-body">
+        <header class="card-head">
+          <h2 class="card-name"></h2>
+          <span class="state"></span>
+        </header>
+        <div class="numbers">
+          <span class="count"></span>
+          <span class="count-side">
+            <span class="unit">people</span>
+            <span class="smoothed">smoothed <b></b></span>
+          </span>
+        </div>
+        <canvas class="chart" aria-label="Count over the last hour" role="img"></canvas>
+      </div>`;
+    el.querySelector(".thumb").href = new URL(`view/${encodeURIComponent(cam.id)}`, apiUrl("")).toString();
+    el.querySelector(".card-name").textContent = cam.name || cam.id;
+    this.countEl = el.querySelector(".count");
+    this.countEl.dataset.countFor = cam.id;
+    this.smoothedEl = el.querySelector(".smoothed b");
+    this.smoothedEl.dataset.smoothedFor = cam.id;
+    this.stateEl = el.querySelector(".state");
+    this.stateEl.dataset.stateFor = cam.id;
+    this.img = el.querySelector("img");
+    this.el = el;
+    this.chart = new CountChart(el.querySelector("canvas"), { stepS: HISTORY_STEP_S });
+    this.thumbTimer = 0;
+    this.img.addEventListener("load", () => this._nextThumb());
+    this.img.addEventListener("error", () => this._nextThumb());
+    this.setCount(cam.count, cam.smoothed);
+    this.setState(cam.state);
+    this.feed = new CameraFeed(cam.id, {
+      onCount: (m) => {
+        this.setCount(m.count, m.smoothed);
+        if (typeof m.count === "number") this.chart.addLive(Date.parse(m.timestamp) / 1000 || Date.now() / 1000, m.count);
+      },
+      onStatus: (m) => this.setState(m.state),
+      onLink: (link) => {
+        this.link = link;
+        this.setState(this.state);
+        updateTotal();
+      },
+    });
+  }
+
+  start() {
+    this.feed.start();
+    this.refreshThumb();
+    this.loadHistory();
+  }
+
+  setCount(count, smoothed) {
+    this.count = typeof count === "number" ? count : null;
+    this.countEl.textContent = fmtCount(this.count);
+    this.smoothedEl.textContent = typeof smoothed === "number" ? smoothed.toFixed(1) : "–";
+    updateTotal();
+  }
+
+  setState(state) {
+    this.state = state || "starting";
+    const shown = this.link === "offline" ? "offline" : this.state;
+    this.stateEl.textContent = shown;
+    this.stateEl.dataset.state = shown;
+    this.el.dataset.state = shown;
+  }
+
+  refreshThumb() {
+    if (document.hidden) return; // resumed by visibilitychange
+    clearTimeout(this.thumbTimer);
+    this.thumbTimer = 0;
+    this.img.src = apiUrl(cameraPath(this.id, "snapshot.jpg"), { t: Date.now() }, { withToken: true });
+  }
+
+  _nextThumb() {
+    clearTimeout(this.thumbTimer);
+    this.thumbTimer = setTimeout(() => this.refreshThumb(), THUMB_MS);
+  }
+
+  async loadHistory() {
+    const now = Date.now() / 1000;
+    try {
+      const doc = await getJson(cameraPath(this.id, "history"), {
+        since: Math.floor(now - 3600),
+        until: Math.ceil(now + 1),
+        step: HISTORY_STEP_S,
+      });
+      this.chart.setHistory(doc.points || []);
+    } catch (err) {
+      if (!(err instanceof ApiError)) console.warn("history", this.id, err);
+      this.chart.draw();
+    }
+  }
+}
+
+function showMessage(text) {
+  grid.innerHTML = "";
+  const p = document.createElement("p");
+  p.className = "empty";
+  p.textContent = text;
+  grid.append(p);
+}
+
+async function main() {
+  let cameras;
+  for (let delay = 1000; ; delay = Math.min(delay * 2, 10000)) {
+    try {
+      cameras = await getJson("api/v1/cameras");
+      break;
+    } catch (err) {
+      showMessage(`Cannot reach the daemon (${err.message}); retrying…`);
+      await new Promise((r) => setTimeout(r, delay));
+    }
+  }
+  grid.innerHTML = "";
+  if (!cameras.length) showMessage("No cameras are configured.");
+  for (const cam of cameras) {
+    const card = new Card(cam);
+    cards.set(cam.id, card);
+    grid.append(card.el);
+  }
+  for (const card of cards.values()) card.start();
+  updateTotal();
+  setInterval(() => cards.forEach((c) => c.loadHistory()), HISTORY_RELOAD_MS);
+  setInterval(() => cards.forEach((c) => c.chart.draw()), 30000); // the window slides
+  document.addEventListener("visibilitychange", () => {
+    if (!document.hidden) cards.forEach((c) => c.refreshThumb());
+  });
+  window.addEventListener("occupancy-token", () => cards.forEach((c) => (c.refreshThumb(), c.loadHistory())));
+}
+
+function tick() {
+  clockEl.textContent = new Date().toLocaleTimeString([], { hour: "2-digit", minute: "2-digit" });
+}
+tick();
+setInterval(tick, 10000);
+main();
