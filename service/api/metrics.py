@@ -1,0 +1,135 @@
+"""Prometheus metrics of one app, in its own ``CollectorRegistry`` (several apps may share a process).
+
+Gauges and counters are read from the hub at scrape time (no per-frame work); the frame-to-count
+latency histogram is fed by a counts subscription per camera (one ``observe`` per detection pass).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterator
+
+from prometheus_client import CollectorRegistry, Histogram
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
+from prometheus_client.registry import Collector
+
+from service.hub import Hub, Unsubscribe
+from service.types import CameraState, CountSnapshot
+
+LATENCY_BUCKETS = (0.01, 0.025, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 2.5, 5.0)
+
+
+class ClientCounts:
+    """Connected API clients by camera and kind (video, events, mjpeg); event-loop only."""
+
+    def __init__(self) -> None:
+        self.now: Counter[tuple[str, str]] = Counter()
+        self.skips: Counter[str] = Counter()
+
+    def total(self, kind: str) -> int:
+        return sum(n for (_, k), n in self.now.items() if k == kind)
+
+
+class _HubCollector(Collector):
+    def __init__(self, hub: Hub, clients: ClientCounts) -> None:
+        self.hub, self.clients = hub, clients
+
+    def collect(self) -> Iterator[Metric]:
+        cams = self.hub.cameras()
+        fps = GaugeMetricFamily(
+            "occupancy_camera_fps", "Measured source frame rate (frames/s).", labels=["camera"]
+        )
+        hz = GaugeMetricFamily(
+            "occupancy_camera_detect_hz", "Detection passes per second.", labels=["camera"]
+        )
+        count = GaugeMetricFamily("occupancy_camera_count", "Latest people count.", labels=["camera"])
+        smooth = GaugeMetricFamily(
+            "occupancy_camera_smoothed_count", "Latest smoothed count.", labels=["camera"]
+        )
+        state = GaugeMetricFamily(
+            "occupancy_camera_state", "1 for the camera's current state.", labels=["camera", "state"]
+        )
+        counters = {
+            "frames_in": CounterMetricFamily(
+                "occupancy_frames_in", "Frames read from the source.", labels=["camera"]
+            ),
+            "frames_dropped": CounterMetricFamily(
+                "occupancy_frames_dropped", "Frames dropped (latest-frame-only buffers).", labels=["camera"]
+            ),
+            "frames_encoded": CounterMetricFamily(
+                "occupancy_frames_encoded", "Frames encoded to H.264.", labels=["camera"]
+            ),
+            "detections_run": CounterMetricFamily(
+                "occupancy_detection_passes", "Detection passes run.", labels=["camera"]
+            ),
+            "reconnects": CounterMetricFamily(
+                "occupancy_reconnects", "Source reconnections.", labels=["camera"]
+            ),
+            "bad_frames": CounterMetricFamily(
+                "occupancy_bad_frames", "Frames that failed to decode.", labels=["camera"]
+            ),
+        }
+        clients = GaugeMetricFamily(
+            "occupancy_api_clients", "Connected API stream clients.", labels=["camera", "kind"]
+        )
+        skips = CounterMetricFamily(
+            "occupancy_api_video_skips",
+            "Times a slow video client skipped to the next keyframe.",
+            labels=["camera"],
+        )
+        errors = CounterMetricFamily(
+            "occupancy_hub_listener_errors",
+            "Exceptions contained in hub listeners.",
+            labels=["camera", "topic"],
+        )
+        for cam in cams:
+            cid = cam.info.id
+            fps.add_metric([cid], cam.fps_in)
+            hz.add_metric([cid], cam.detect_hz)
+            snap = cam.counts.latest
+            if snap is not None:
+                count.add_metric([cid], snap.count)
+                smooth.add_metric([cid], snap.smoothed)
+            current = cam.state
+            for s in CameraState:
+                state.add_metric([cid, s.value], 1.0 if s == current else 0.0)
+            for name, family in counters.items():
+                family.add_metric([cid], getattr(cam.counters, name))
+            for kind in ("video", "events", "mjpeg"):
+                clients.add_metric([cid, kind], self.clients.now[(cid, kind)])
+            skips.add_metric([cid], self.clients.skips[cid])
+            for topic in (cam.counts, cam.status, cam.video):
+                errors.add_metric([cid, topic.name.split("/")[-1]], topic.listener_errors)
+        yield from (fps, hz, count, smooth, state, *counters.values(), clients, skips, errors)
+
+
+class ApiMetrics:
+    """The registry behind ``GET /metrics``."""
+
+    def __init__(self, hub: Hub, clients: ClientCounts) -> None:
+        self.hub = hub
+        self.registry = CollectorRegistry(auto_describe=True)
+        self.registry.register(_HubCollector(hub, clients))
+        self.latency = Histogram(
+            "occupancy_frame_to_count_latency_seconds",
+            "Time from a frame's arrival to its count.",
+            ["camera"],
+            buckets=LATENCY_BUCKETS,
+            registry=self.registry,
+        )
+        self._unsubscribe: list[Unsubscribe] = []
+
+    def start(self) -> None:
+        """Subscribe to every camera's counts (the listener only observes a float: it never blocks)."""
+        for cam in self.hub.cameras():
+            child = self.latency.labels(cam.info.id)
+
+            def observe(snap: CountSnapshot, child: Histogram = child) -> None:
+                child.observe(snap.latency_s)
+
+            self._unsubscribe.append(cam.counts.subscribe(observe))
+
+    def stop(self) -> None:
+        for unsubscribe in self._unsubscribe:
+            unsubscribe()
+        self._unsubscribe = []

@@ -1,0 +1,131 @@
+"""``GET /api/v1/cameras``, ``.../{id}/count``, ``.../{id}/detections``."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from fastapi.responses import Response
+
+from service.api.context import ApiContext
+from service.api.deps import Camera, Context
+from service.api.schemas import (
+    CameraSummary,
+    CountDoc,
+    DetectionDoc,
+    DetectionsDoc,
+    VideoInfo,
+    error_responses,
+)
+from service.hub import CameraHub
+from service.types import SCHEMA_VERSION, iso_utc
+
+router = APIRouter(prefix="/api/v1/cameras", tags=["cameras"])
+
+
+def video_info(cam: CameraHub) -> VideoInfo | None:
+    fmt = cam.video_format
+    if fmt is None:
+        return None
+    return VideoInfo(
+        width=fmt.width,
+        height=fmt.height,
+        fps=fmt.fps,
+        codec=fmt.codec,
+        mime=f'video/mp4; codecs="{fmt.codec}"',
+    )
+
+
+def summary(cam: CameraHub) -> CameraSummary:
+    snap = cam.counts.latest
+    return CameraSummary(
+        id=cam.info.id,
+        name=cam.info.name,
+        source=cam.info.source,
+        state=cam.state.value,
+        fps=round(cam.fps_in, 3),
+        detect_hz=round(cam.detect_hz, 3),
+        count=snap.count if snap else None,
+        smoothed=snap.smoothed if snap else None,
+        timestamp=iso_utc(snap.timestamp) if snap else None,
+        frame=snap.frame if snap else None,
+        video=video_info(cam),
+        tags=list(cam.info.tags),
+    )
+
+
+@router.get(
+    "", operation_id="list_cameras", response_model=list[CameraSummary], responses=error_responses(401)
+)
+async def list_cameras(ctx: Context) -> list[CameraSummary]:
+    """Every configured camera in configuration order, with its state and latest count."""
+    return [summary(cam) for cam in ctx.hub.cameras()]
+
+
+@router.get(
+    "/{camera_id}",
+    operation_id="get_camera",
+    response_model=CameraSummary,
+    responses=error_responses(401, 404, 422),
+)
+async def get_camera(cam: Camera) -> CameraSummary:
+    """One camera with its state and latest count."""
+    return summary(cam)
+
+
+@router.get(
+    "/{camera_id}/count",
+    operation_id="get_count",
+    response_model=CountDoc,
+    responses=error_responses(401, 404, 422),
+)
+async def get_count(cam: Camera, ctx: Context) -> Response:
+    """The latest count (fields null before the camera's first detection pass)."""
+    return Response(count_body(ctx, cam), media_type="application/json")
+
+
+def count_body(ctx: ApiContext, cam: CameraHub) -> bytes:
+    """The count document as JSON bytes, serialised once per new snapshot (dashboards poll this)."""
+    snap = cam.counts.latest
+    cached = ctx.count_bodies.get(cam.info.id)
+    if cached is not None and cached[0] is snap:
+        return cached[1]
+    if snap is None:
+        doc = CountDoc(
+            v=SCHEMA_VERSION, camera=cam.info.id, count=None, smoothed=None, timestamp=None, frame=None
+        )
+    else:
+        doc = CountDoc(
+            v=SCHEMA_VERSION,
+            camera=cam.info.id,
+            count=snap.count,
+            smoothed=snap.smoothed,
+            timestamp=iso_utc(snap.timestamp),
+            frame=snap.frame,
+        )
+    body = doc.model_dump_json().encode()
+    ctx.count_bodies[cam.info.id] = (snap, body)
+    return body
+
+
+@router.get(
+    "/{camera_id}/detections",
+    operation_id="get_detections",
+    response_model=DetectionsDoc,
+    responses=error_responses(401, 404, 422),
+)
+async def get_detections(cam: Camera) -> DetectionsDoc:
+    """The latest boxes ``[cx, cy, w, h, degrees clockwise]`` (original pixels) and scores."""
+    snap = cam.counts.latest
+    if snap is None:
+        return DetectionsDoc(
+            v=SCHEMA_VERSION, camera=cam.info.id, timestamp=None, frame=None, count=None, detections=[]
+        )
+    return DetectionsDoc(
+        v=SCHEMA_VERSION,
+        camera=cam.info.id,
+        timestamp=iso_utc(snap.timestamp),
+        frame=snap.frame,
+        count=snap.count,
+        detections=[
+            DetectionDoc(bbox=[round(v, 2) for v in d.box], score=round(d.score, 4)) for d in snap.detections
+        ],
+    )

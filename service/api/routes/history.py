@@ -1,0 +1,105 @@
+"""``GET /api/v1/cameras/{id}/history``: the count time series from the history store."""
+
+from __future__ import annotations
+
+import math
+import time
+from datetime import UTC, datetime
+from typing import Annotated
+
+from fastapi import APIRouter, Query
+from starlette.concurrency import run_in_threadpool
+
+from service.api.deps import Camera, Context
+from service.api.errors import ApiError
+from service.api.schemas import HistoryDoc, HistoryPointDoc, error_responses
+from service.errors import StoreError
+from service.types import iso_utc
+
+router = APIRouter(prefix="/api/v1/cameras", tags=["history"])
+
+DEFAULT_WINDOW_S = 3600.0
+MAX_LIMIT = 10_000
+
+
+def parse_time(name: str, text: str) -> float:
+    """ISO 8601 (``2026-01-01T12:00:00Z``, offsets allowed, no offset means UTC) or epoch seconds."""
+    value = text.strip()
+    try:
+        seconds = float(value)
+    except ValueError:
+        try:
+            parsed = datetime.fromisoformat(value)
+        except ValueError:
+            raise ApiError(
+                422, "invalid_time", f"{name}: {text!r} is neither an ISO 8601 time nor epoch seconds"
+            ) from None
+        if parsed.tzinfo is None:
+            parsed = parsed.replace(tzinfo=UTC)
+        seconds = parsed.timestamp()
+    if not math.isfinite(seconds) or not 0 <= seconds < 1e11:
+        raise ApiError(422, "invalid_time", f"{name}: {text!r} is out of range")
+    return seconds
+
+
+@router.get(
+    "/{camera_id}/history",
+    operation_id="get_history",
+    response_model=HistoryDoc,
+    responses=error_responses(401, 404, 422, 503),
+)
+async def get_history(
+    cam: Camera,
+    ctx: Context,
+    since: Annotated[
+        str | None,
+        Query(
+            description="Start (inclusive): ISO 8601 or epoch seconds; default until - 1 h.",
+            examples=["2026-01-01T11:00:00Z"],
+        ),
+    ] = None,
+    until: Annotated[
+        str | None,
+        Query(
+            description="End (exclusive): ISO 8601 or epoch seconds; default now.", examples=["1767268800"]
+        ),
+    ] = None,
+    step: Annotated[
+        float | None,
+        Query(
+            gt=0, le=86_400 * 366, description="Seconds per bucket (mean, min, max); raw rows when absent."
+        ),
+    ] = None,
+    limit: Annotated[int, Query(ge=1, le=MAX_LIMIT, description="Most points returned.")] = 1000,
+) -> HistoryDoc:
+    """Counts over ``[since, until)``, optionally downsampled into ``step``-second buckets."""
+    end = parse_time("until", until) if until is not None else time.time()
+    start = parse_time("since", since) if since is not None else end - DEFAULT_WINDOW_S
+    if start >= end:
+        raise ApiError(
+            422, "invalid_range", f"since ({iso_utc(start)}) must be before until ({iso_utc(end)})"
+        )
+    if ctx.history is None:
+        raise ApiError(503, "history_unavailable", "the history store is disabled")
+    try:  # SQLite blocks: off the event loop
+        points = await run_in_threadpool(ctx.history.query, cam.info.id, start, end, step, limit)
+    except StoreError as err:
+        raise ApiError(503, "history_unavailable", str(err)) from err
+    return HistoryDoc(
+        camera=cam.info.id,
+        since=iso_utc(start),
+        until=iso_utc(end),
+        step=step,
+        points=[
+            HistoryPointDoc(
+                start=iso_utc(p.start),
+                t=p.start,
+                count=p.count,
+                smoothed=p.smoothed,
+                min=p.minimum,
+                max=p.maximum,
+                samples=p.samples,
+            )
+            for p in points
+        ],
+    )

@@ -1,0 +1,124 @@
+"""``ApiServer``: uvicorn in a thread of its own with its own event loop, inside the daemon's process.
+
+It installs no signal handlers (uvicorn only does so on the main thread, and this is not it): the
+daemon's wiring module owns signals and calls :meth:`ApiServer.stop`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import socket
+import threading
+import time
+
+import uvicorn
+from fastapi import FastAPI
+
+from service.api.context import ApiContext
+from service.config.model import HttpConfig
+from service.errors import OccupancyError
+
+log = logging.getLogger(__name__)
+
+
+class ApiServer:
+    """Serve ``app`` on ``config.host:config.port`` (port 0: a free one, see :attr:`port`)."""
+
+    def __init__(self, app: FastAPI, config: HttpConfig) -> None:
+        self.app = app
+        self.config = config
+        self._uv_config = uvicorn.Config(
+            app,
+            host=config.host,
+            port=config.port,
+            lifespan="on",
+            log_level="warning",
+            access_log=False,
+            ws_per_message_deflate=False,  # H.264 does not compress; deflate would only burn CPU
+            ws_max_size=64 * 1024,  # clients send nothing of size
+            ws_ping_interval=20.0,
+            ws_ping_timeout=20.0,
+            timeout_graceful_shutdown=max(
+                1, math.ceil(config.shutdown_timeout_s)
+            ),  # stop() bounds it exactly
+            timeout_keep_alive=15,
+            server_header=False,
+        )
+        self._server = uvicorn.Server(self._uv_config)
+        self._thread: threading.Thread | None = None
+        self._socket: socket.socket | None = None
+        self._error: BaseException | None = None
+        self.port = config.port
+
+    @property
+    def url(self) -> str:
+        host = self.config.host
+        if host in ("0.0.0.0", "::", ""):
+            host = "127.0.0.1"
+        elif ":" in host:
+            host = f"[{host}]"
+        return f"http://{host}:{self.port}"
+
+    def start(self, timeout: float = 10.0) -> None:
+        """Bind, start serving and return once the server accepts connections."""
+        if self._thread is not None:
+            raise RuntimeError("ApiServer already started")
+        family = socket.AF_INET6 if ":" in self.config.host else socket.AF_INET
+        sock = socket.socket(family, socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((self.config.host, self.config.port))
+        except OSError as err:
+            sock.close()
+            raise OccupancyError(
+                f"HTTP: cannot listen on {self.config.host}:{self.config.port}: {err}"
+            ) from err
+        sock.listen(128)
+        sock.setblocking(False)
+        self._socket = sock
+        self.port = sock.getsockname()[1]
+        self._thread = threading.Thread(target=self._run, name="api-server", daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + timeout
+        while not self._server.started:
+            if not self._thread.is_alive() or time.monotonic() > deadline:
+                raise OccupancyError(f"HTTP: server did not start: {self._error or 'timed out'}")
+            time.sleep(0.01)
+
+    def _run(self) -> None:
+        try:
+            assert self._socket is not None
+            self._server.run(sockets=[self._socket])
+        except BaseException as err:  # SystemExit from a failed startup included
+            self._error = err
+            log.exception("HTTP server stopped with an error")
+
+    def stop(self, timeout: float | None = None) -> None:
+        """Close every stream (WebSockets with 1012), then shut down within ``timeout`` seconds."""
+        thread = self._thread
+        if thread is None:
+            return
+        timeout = self.config.shutdown_timeout_s if timeout is None else timeout
+        deadline = time.monotonic() + timeout
+        ctx: ApiContext = self.app.state.api
+        ctx.request_stop()
+        while thread.is_alive() and time.monotonic() < deadline and self._open_streams(ctx):
+            time.sleep(0.02)
+        self._server.should_exit = True
+        thread.join(max(0.0, deadline - time.monotonic()))
+        if thread.is_alive():
+            self._server.force_exit = True
+            thread.join(2.0)
+        self._thread = None
+
+    @staticmethod
+    def _open_streams(ctx: ApiContext) -> int:
+        return sum(ctx.clients.now.values())
+
+    def __enter__(self) -> ApiServer:
+        self.start()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.stop()

@@ -1,0 +1,92 @@
+"""The fMP4 muxer's parts: Annex-B parsing, AVCC samples, avcC, and box layout."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+
+from service.api import fmp4
+
+SPS = bytes.fromhex("6742c01e da02 80bf e5c0 4400 0003 0004 0000 0300 f03c 58ba 80".replace(" ", ""))
+PPS = bytes.fromhex("68ce3c80")
+IDR = bytes.fromhex("65888400ff")
+AUD = bytes.fromhex("0910")
+
+
+def test_api_split_annexb_handles_both_start_codes_and_trailing_zeros() -> None:
+    stream = (
+        b"\x00\x00\x00\x01"
+        + AUD
+        + b"\x00\x00\x01"
+        + SPS
+        + b"\x00\x00\x00\x01"
+        + PPS
+        + b"\x00\x00\x01"
+        + IDR
+        + b"\x00\x00"
+    )
+    assert fmp4.split_annexb(stream) == [AUD, SPS, PPS, IDR]
+    assert fmp4.parameter_sets(stream) == (SPS, PPS)
+    assert fmp4.parameter_sets(b"\x00\x00\x01" + IDR) == (None, None)
+
+
+def test_api_avcc_sample_has_lengths_and_no_parameter_sets() -> None:
+    stream = (
+        b"\x00\x00\x00\x01"
+        + AUD
+        + b"\x00\x00\x00\x01"
+        + SPS
+        + b"\x00\x00\x00\x01"
+        + PPS
+        + b"\x00\x00\x00\x01"
+        + IDR
+    )
+    assert fmp4.annexb_to_avcc(stream) == struct.pack(">I", len(IDR)) + IDR
+
+
+def test_api_codec_string_and_avcc_record_come_from_the_sps() -> None:
+    assert fmp4.codec_string(SPS) == "avc1.42c01e"
+    record = fmp4.avcc_record(SPS, PPS)
+    assert record[:6] == bytes((1, 0x42, 0xC0, 0x1E, 0xFF, 0xE1))
+    assert record[6:8] == struct.pack(">H", len(SPS)) and record[8 : 8 + len(SPS)] == SPS
+    with pytest.raises(ValueError):
+        fmp4.codec_string(PPS)
+    with pytest.raises(ValueError):
+        fmp4.avcc_record(SPS, SPS)
+
+
+def test_api_fragment_offsets_point_at_the_sample() -> None:
+    sample = struct.pack(">I", len(IDR)) + IDR
+    frag = fmp4.media_fragment(7, 123_456_789_000, 3000, sample, keyframe=True)
+    moof_size = struct.unpack(">I", frag[:4])[0]
+    assert frag[4:8] == b"moof" and frag[moof_size + 4 : moof_size + 8] == b"mdat"
+    trun = frag.find(b"trun")
+    data_offset = struct.unpack(">i", frag[trun + 12 : trun + 16])[0]
+    assert frag[data_offset:] == sample  # default-base-is-moof: offset from the moof's first byte
+    tfdt = frag.find(b"tfdt")
+    assert struct.unpack(">Q", frag[tfdt + 8 : tfdt + 16])[0] == 123_456_789_000
+    assert struct.unpack(">III", frag[trun + 16 : trun + 28]) == (3000, len(sample), fmp4.SYNC_SAMPLE_FLAGS)
+    delta = fmp4.media_fragment(8, 0, 3000, sample, keyframe=False)
+    assert struct.unpack(">I", delta[trun + 24 : trun + 28])[0] == fmp4.NON_SYNC_SAMPLE_FLAGS
+
+
+def test_api_init_segment_box_sizes_are_consistent() -> None:
+    init = fmp4.init_segment(640, 480, SPS, PPS)
+
+    def walk(data: bytes, containers: set[bytes], depth: int = 0) -> list[bytes]:
+        names, offset = [], 0
+        while offset < len(data):
+            size, kind = struct.unpack(">I4s", data[offset : offset + 8])
+            assert 8 <= size <= len(data) - offset
+            names.append(kind)
+            if kind in containers:
+                names += walk(data[offset + 8 : offset + size], containers, depth + 1)
+            offset += size
+        assert offset == len(data)
+        return names
+
+    names = walk(init, {b"moov", b"trak", b"mdia", b"minf", b"stbl", b"mvex", b"dinf"})
+    for kind in (b"ftyp", b"moov", b"mvhd", b"tkhd", b"mdhd", b"hdlr", b"stsd", b"mvex", b"trex"):
+        assert kind in names
+    assert b"avcC" in init and init.find(SPS) > init.find(b"avcC")
