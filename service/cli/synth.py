@@ -1,0 +1,141 @@
+"""``occupancy synth``: render synthetic overhead-fisheye scenes with CEPDOF-style annotations.
+
+JPEG frames under ``DIR/images/`` and ``DIR/annotations.json``, or an H.264 MP4 (``--video``) with
+its JSON beside it. Deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+LIGHTINGS = ("normal", "dim", "ir", "dark", "mixed")
+
+
+def parse_people(text: str) -> tuple[int, int]:
+    """``"3"`` -> (3, 3); ``"1-15"`` -> (1, 15)."""
+    m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", text)
+    if not m:
+        raise argparse.ArgumentTypeError(f"expected N or MIN-MAX (for example 1-15), got {text!r}")
+    lo = int(m.group(1))
+    hi = int(m.group(2)) if m.group(2) is not None else lo
+    if hi < lo:
+        raise argparse.ArgumentTypeError(f"MIN must not exceed MAX in {text!r}")
+    if hi > 200:
+        raise argparse.ArgumentTypeError(f"at most 200 people per scene, got {text!r}")
+    return lo, hi
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a number of at least 1, got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value > 1000:
+        raise argparse.ArgumentTypeError(f"expected a positive number up to 1000, got {text!r}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, help="output folder for images/ and annotations.json")
+    parser.add_argument("--frames", type=_positive_int, default=100, help="number of frames (default 100)")
+    parser.add_argument(
+        "--size", type=_positive_int, default=608, help="square image side in pixels (default 608)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="random seed; same seed, same output (default 0)")
+    parser.add_argument(
+        "--video",
+        type=Path,
+        help="write an H.264 MP4 clip (and FILE.json beside it) instead of JPEGs; implies --sequence",
+    )
+    parser.add_argument(
+        "--fps",
+        type=_positive_float,
+        default=10.0,
+        help="frames per second of sequences and videos (default 10)",
+    )
+    parser.add_argument(
+        "--sequence",
+        action="store_true",
+        help="one clip in one room (people walk in, sit, leave) instead of independent scenes",
+    )
+    parser.add_argument(
+        "--lighting", choices=LIGHTINGS, default="mixed", help="light and sensor conditions (default mixed)"
+    )
+    parser.add_argument(
+        "--people",
+        type=parse_people,
+        default=(1, 15),
+        metavar="MIN-MAX",
+        help="people per scene (default 1-15)",
+    )
+    parser.add_argument(
+        "--no-distractors",
+        action="store_true",
+        help="no clothes on chairs, posters of people, floor reflections",
+    )
+    parser.add_argument("--jpeg-quality", type=int, default=None, metavar="Q",
+                        help="sensor-side JPEG quality 1-100 (0 = none; default random per scene)")  # fmt: skip
+    parser.add_argument(
+        "--crf", type=int, default=26, help="H.264 quality for --video (0-51, lower is better; default 26)"
+    )
+    parser.add_argument("--workers", type=_positive_int, default=1,
+                        help="processes rendering independent scenes (default 1; output is the same)")  # fmt: skip
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from service.errors import UsageError
+
+    if args.out is None and args.video is None:
+        raise UsageError("--out DIR is required (or --video FILE.mp4)")
+    if not 64 <= args.size <= 4096:
+        raise UsageError(f"--size must be 64..4096 pixels, got {args.size}")
+    if args.jpeg_quality is not None and not 0 <= args.jpeg_quality <= 100:
+        raise UsageError(f"--jpeg-quality must be 0..100, got {args.jpeg_quality}")
+    if not 0 <= args.crf <= 51:
+        raise UsageError(f"--crf must be 0..51, got {args.crf}")
+    if args.video is not None:
+        if args.video.suffix.lower() != ".mp4":
+            raise UsageError(f"--video {args.video}: expected a file name ending in .mp4")
+        if args.size % 2:
+            raise UsageError(f"--size must be even for --video (H.264 4:2:0), got {args.size}")
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {args.out}: exists and is not a folder")
+
+    from models.synth.dataset import render_dataset
+
+    try:
+        path = render_dataset(
+            args.out,
+            frames=args.frames,
+            size=args.size,
+            seed=args.seed,
+            lighting=args.lighting,
+            people=args.people,
+            distractors=not args.no_distractors,
+            jpeg_quality=args.jpeg_quality,
+            sequence=args.sequence or args.video is not None,
+            fps=args.fps,
+            video=args.video,
+            crf=args.crf,
+            progress=not args.quiet,
+            workers=args.workers,
+        )
+    except ValueError as err:
+        raise UsageError(str(err)) from err
+    except OSError as err:
+        raise UsageError(f"cannot write output: {err}") from err
+    print(path)
+    return 0
