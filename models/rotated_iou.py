@@ -16,9 +16,18 @@ Zero-area boxes (a side <= 0) have IoU 0 with everything, never NaN.
 The building blocks (``box_table``, ``table_pairs``, ``intersection_bound``, ``intersection_area``, ``table_iou``) are
 shared with ``models.onms``: a box table holds what the pair computations need per box, computed
 once per box rather than once per pair.
+
+Two kernels sit behind the public ops: the torch one above (any device, in the promoted dtype) and
+a numpy float64 one (``np_*``) for CPU tensors, where torch's per-call overhead (5-10 us against
+numpy's ~1 us) dominates at the sizes of NMS and evaluation. The numpy kernel computes the
+intersection area by Green's theorem over clipped edges instead of clipping polygons (fixed-size
+arithmetic, no scatter), finds candidate pairs with a uniform grid, and settles most ONMS pairs
+with an upper and a lower bound of the intersection. The tests check that the kernels agree.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import torch
@@ -209,13 +218,21 @@ def rotated_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         b: ``[M, 5]`` boxes, same convention.
 
     Returns:
-        ``[N, M]`` IoU in ``[0, 1]``, in the promoted floating dtype of ``a`` and ``b`` (computed in
-        it), without gradient (for matching, NMS and evaluation, not as a loss). Pairs whose
-        bounding circles are apart are 0 without being computed.
+        ``[N, M]`` IoU in ``[0, 1]``, in the promoted floating dtype of ``a`` and ``b``, without
+        gradient (for matching, NMS and evaluation, not as a loss). Pairs whose bounding circles
+        are apart are 0 without being computed. CPU tensors go through the numpy kernels (in
+        float64), others through the torch kernels (in the promoted dtype).
     """
     _check_boxes("a", a)
     _check_boxes("b", b)
     a, b = _as_float(a, b)
+    if a.device.type == "cpu" and b.device.type == "cpu":
+        return _np_rotated_iou(a, b)
+    return _torch_rotated_iou(a, b)
+
+
+def _torch_rotated_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``rotated_iou``'s torch kernel (any device), for float ``[N, 5] x [M, 5]`` boxes."""
     n, m = a.shape[0], b.shape[0]
     out = a.new_zeros(n, m)
     if n == 0 or m == 0:
@@ -252,6 +269,9 @@ def rotated_iou_pairs(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     if a.shape[0] != b.shape[0]:
         raise ValueError(f"rotated_iou_pairs: a has {a.shape[0]} boxes but b has {b.shape[0]}")
     a, b = _as_float(a, b)
+    if a.device.type == "cpu" and b.device.type == "cpu":
+        iou = np_table_iou(np_box_table(_float64(a)), np_box_table(_float64(b)))
+        return torch.from_numpy(iou).to(a.dtype)
     return table_iou(box_table(a), box_table(b))
 
 
@@ -332,3 +352,249 @@ def candidate_pairs(boxes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     if not boxes.dtype.is_floating_point:
         boxes = boxes.to(torch.get_default_dtype())
     return table_pairs(box_table(boxes))
+
+
+# ---------------------------------------------------------------------------------------------
+# numpy float64 kernels, used for CPU tensors (numpy's per-call overhead is a fraction of torch's,
+# which dominates at the sizes NMS and evaluation see). Same box tables, as ``[8, N]`` float64
+# arrays; ``tests/models/test_rotated_iou.py`` checks that they agree with the torch kernels.
+# ---------------------------------------------------------------------------------------------
+
+Array = np.ndarray
+
+_DENSE_PAIRS = 1 << 15
+"""``np_near_pairs`` tests every pair outright when there are at most this many."""
+
+_CELL = 0.5
+"""``np_near_pairs``' grid cells are this fraction of the largest reach (measured best)."""
+
+
+def np_box_table(boxes: Array) -> Array:
+    """``box_table`` for a ``[N, 5]`` array -> ``[8, N]`` float64 (same rows)."""
+    boxes = np.asarray(boxes, dtype=np.float64)
+    cx, cy, w, h, angle = boxes.T
+    rad = np.deg2rad(angle)
+    area = w.clip(0, None) * h.clip(0, None)
+    return np.stack([cx, cy, 0.5 * w, 0.5 * h, np.cos(rad), np.sin(rad), area, 0.5 * np.hypot(w, h)])
+
+
+def _np_relative(ta: Array, tb: Array) -> tuple[Array, Array, Array, Array]:
+    """``_relative`` on numpy box tables: ``b``'s centre in ``a``'s frame and their relative turn."""
+    dx, dy = tb[_CX] - ta[_CX], tb[_CY] - ta[_CY]
+    cos_a, sin_a, cos_b, sin_b = ta[_COS], ta[_SIN], tb[_COS], tb[_SIN]
+    return (
+        dx * cos_a + dy * sin_a,
+        dy * cos_a - dx * sin_a,
+        cos_b * cos_a + sin_b * sin_a,
+        sin_b * cos_a - cos_b * sin_a,
+    )
+
+
+def np_intersection_area(ta: Array, tb: Array) -> Array:
+    """Exact intersection area of paired boxes from numpy box tables ``[8, K] x2 -> [K]`` (float64).
+
+    In ``a``'s frame ``a`` is ``R = [-p, p] x [-q, q]`` and ``b`` a turned rectangle ``Q``. With
+    ``G(X)`` the area of ``Q`` within ``x <= X, |y| <= q``, the answer is ``G(p) - G(-p)``, and by
+    Green's theorem ``G(X)`` is the integral of ``(x - X) dy`` along the parts of ``Q``'s four edges
+    inside that region: the region's own boundary adds nothing (``x = X`` there, or ``dy = 0``).
+    Each edge part is an interval of the edge's parameter (a Liang-Barsky clip), so everything is
+    fixed-size arithmetic. An edge on (or near) the region's boundary contributes nothing (or
+    almost nothing) whether it is counted or not, so coincident and touching sides are exact.
+    """
+    ux, uy, cos, sin = _np_relative(ta, tb)
+    hw, hh = tb[_HW], tb[_HH]
+    a1, a2, b1, b2 = hw * cos, hw * sin, hh * sin, hh * cos
+    u1, u2, v1, v2 = a1 + b1, a1 - b1, a2 + b2, a2 - b2
+    # Q's corners (-w,-h), (w,-h), (w,h), (-w,h) turned and shifted; edge k runs from corner k.
+    px = np.concatenate([ux - u2, ux + u1, ux + u2, ux - u1])  # [4K]
+    py = np.concatenate([uy - v1, uy + v2, uy + v1, uy - v2])
+    dx = np.concatenate([2 * a1, -2 * b1, -2 * a1, 2 * b1])
+    dy = np.concatenate([2 * a2, 2 * b2, -2 * a2, -2 * b2])
+    p = np.concatenate([ta[_HW]] * 4)
+    q = np.concatenate([ta[_HH]] * 4)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        # |y| <= q: t between the two crossings (for dy == 0 the edge adds nothing anyway).
+        low, high = (-q - py) / dy, (q - py) / dy
+        y_in = np.fmin(low, high).clip(0, 1)
+        y_out = np.fmax(low, high).clip(0, 1)
+        # x <= X for X = p and X = -p, stacked: [8K]. Dividing by a signed zero gives the
+        # infinity on the right side (the sign bit, not dx < 0, says which end is cut).
+        dx2 = np.concatenate([dx, dx])
+        gap = np.concatenate([p, -p]) - np.concatenate([px, px])  # X - x(0)
+        t = (gap / dx2).clip(0, 1)
+    backward = np.signbit(dx2).astype(np.float64)  # 1 where x decreases along the edge
+    t0 = np.fmax(np.fmin(t, backward), np.concatenate([y_in, y_in]))  # nan (edge on x = X) -> any
+    t1 = np.fmin(np.fmax(t, backward), np.concatenate([y_out, y_out]))
+    length = (t1 - t0).clip(0, 1)
+    t0 += t1
+    t0 *= 0.5 * dx2
+    t0 -= gap
+    t0 *= length
+    t0 *= np.concatenate([dy, dy])  # integral of (x - X) dy over the edge part
+    k = ta.shape[1]
+    per_edge = t0[: 4 * k] - t0[4 * k :]
+    area = per_edge.reshape(4, k).sum(0)
+    return area.clip(0, None)
+
+
+def _np_overlap_1d(u: Array, e: Array, h: Array) -> Array:
+    return np.minimum(h + e - np.abs(u), 2 * np.minimum(h, e)).clip(0, None)
+
+
+def np_intersection_bound(ta: Array, tb: Array) -> Array:
+    """``intersection_bound`` on numpy box tables ``[8, K] x2 -> [K]``."""
+    ux, uy, cos, sin = _np_relative(ta, tb)
+    return _np_upper(ta, tb, ux, uy, np.abs(cos), np.abs(sin))
+
+
+def _np_upper(ta: Array, tb: Array, ux: Array, uy: Array, cos: Array, sin: Array) -> Array:
+    hwa, hha, hwb, hhb = ta[_HW], ta[_HH], tb[_HW], tb[_HH]
+    in_a = _np_overlap_1d(ux, hwb * cos + hhb * sin, hwa) * _np_overlap_1d(uy, hwb * sin + hhb * cos, hha)
+    dx, dy = ta[_CX] - tb[_CX], ta[_CY] - tb[_CY]
+    vx = dx * tb[_COS] + dy * tb[_SIN]
+    vy = dy * tb[_COS] - dx * tb[_SIN]
+    in_b = _np_overlap_1d(vx, hwa * cos + hha * sin, hwb) * _np_overlap_1d(vy, hwa * sin + hha * cos, hhb)
+    return np.minimum(in_a, in_b)
+
+
+def np_intersection_bounds(ta: Array, tb: Array) -> tuple[Array, Array]:
+    """Upper and lower bounds of the intersection area of paired boxes, ``[8, K] x2 -> 2 x [K]``.
+
+    The upper bound is ``intersection_bound``'s. The lower bound is the overlap of ``a`` with an
+    upright (in ``a``'s frame) rectangle inside ``b``: the one about ``b``'s centre whose corners lie
+    on ``b``'s sides, with half sides ``(p |c| - q |s|, q |c| - p |s|) / (c^2 - s^2)`` for ``b``'s half
+    sides ``p, q`` and relative turn ``c, s`` (none, so 0, once the turn nears 45 degrees). It is
+    tight for nearly aligned boxes, as the candidates of one person are.
+    """
+    ux, uy, cos, sin = _np_relative(ta, tb)
+    cos, sin = np.abs(cos), np.abs(sin)
+    upper = _np_upper(ta, tb, ux, uy, cos, sin)
+    hwa, hha, hwb, hhb = ta[_HW], ta[_HH], tb[_HW], tb[_HH]
+    det = cos * cos - sin * sin
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        half_w = ((hwb * cos - hhb * sin) / det).clip(0, None)
+        half_h = ((hhb * cos - hwb * sin) / det).clip(0, None)
+    half_w[det <= 0] = 0.0
+    inner = _np_overlap_1d(ux, half_w, hwa) * _np_overlap_1d(uy, half_h, hha)
+    return upper, inner
+
+
+def np_table_iou(ta: Array, tb: Array) -> Array:
+    """``table_iou`` on numpy box tables ``[8, K] x2 -> [K]`` float64 in ``[0, 1]``."""
+    iou = np.zeros(ta.shape[1])
+    area_a, area_b = ta[_AREA], tb[_AREA]
+    index = np.flatnonzero((area_a > 0) & (area_b > 0) & (np_intersection_bound(ta, tb) > 0))
+    if index.size == 0:
+        return iou
+    if index.size < ta.shape[1]:
+        ta, tb, area_a, area_b = (
+            np.take(ta, index, axis=1),
+            np.take(tb, index, axis=1),
+            area_a[index],
+            area_b[index],
+        )
+    inter = np_intersection_area(ta, tb)
+    iou[index] = (inter / (area_a + area_b - inter)).clip(0, 1)
+    return iou
+
+
+def np_near_pairs(
+    table: Array, queries: Array, data: Array, min_iou: float = 0.0, after: bool = False
+) -> tuple[Array, Array]:
+    """Pairs ``(q, d)`` of box indices (into ``table``'s columns) that may reach ``min_iou``.
+
+    ``q`` is from ``queries`` and ``d`` from ``data`` (give boxes of positive area only); with
+    ``after``, only ``d > q``. With ``min_iou = 0`` these are the pairs whose bounding circles meet.
+    Otherwise the lens bound of ``table_pairs`` applies, loosened to a sum of per-box reaches: as
+    ``(A_a + A_b) / min(r_a, r_b) >= A_a / r_a + A_b / r_b``, no pair with centres farther apart
+    than ``rho_a + rho_b``, ``rho = r - s A / r``, ``s = t / (2 (1 + t))``, can reach IoU ``t``.
+
+    A uniform grid covers the queries; each data box is entered in every cell its reach (plus the
+    largest query reach) touches, and each query takes the entries of its own cell: near-linear
+    work for scenes of similar-sized boxes.
+
+    Returns:
+        Two ``[P]`` int64 arrays ``q, d``, in no particular order.
+    """
+    empty = np.empty(0, dtype=np.int64)
+    if queries.size == 0 or data.size == 0:
+        return empty, empty
+    shrink = max(min_iou, 0.0) / (2 * (1 + max(min_iou, 0.0)))
+    radius = table[_RADIUS]
+    rho = radius - (shrink * table[_AREA] / radius) if shrink > 0 else radius
+    qx, qy, qrho = table[_CX, queries], table[_CY, queries], rho[queries]
+    dx, dy, drho = table[_CX, data], table[_CY, data], rho[data]
+    if queries.size * data.size <= _DENSE_PAIRS:  # few boxes: testing every pair is cheaper
+        gap_x, gap_y = qx[:, None] - dx, qy[:, None] - dy
+        limit = qrho[:, None] + drho
+        close = gap_x * gap_x + gap_y * gap_y <= limit * limit
+        if after:
+            close &= queries[:, None] < data
+        which, slot = np.nonzero(close)
+        return queries[which], data[slot]
+    reach = drho + float(qrho.max())
+    x0, y0 = float(qx.min()), float(qy.min())
+    width, height = float(qx.max()) - x0, float(qy.max()) - y0
+    # Cells of half the largest reach, but never more cells than a few per box.
+    cell = max(_CELL * float(reach.max()), math.sqrt(width * height / (4 * (queries.size + data.size))), 1e-9)
+    cols, rows = int(width / cell) + 1, int(height / cell) + 1
+    col_lo = np.floor((dx - reach - x0) / cell).clip(0, cols - 1).astype(np.int64)
+    col_hi = np.floor((dx + reach - x0) / cell).clip(0, cols - 1).astype(np.int64)
+    row_lo = np.floor((dy - reach - y0) / cell).clip(0, rows - 1).astype(np.int64)
+    row_hi = np.floor((dy + reach - y0) / cell).clip(0, rows - 1).astype(np.int64)
+    span_c, span_r = int((col_hi - col_lo).max()) + 1, int((row_hi - row_lo).max()) + 1
+    col = col_lo + np.arange(span_c)[:, None, None]  # [span_c, 1, D]
+    row = row_lo + np.arange(span_r)[:, None]  # [span_r, D]
+    entered = np.flatnonzero(((col <= col_hi) & (row <= row_hi)).ravel())
+    cell_of = (col * rows + row).ravel()[entered]
+    owner = entered % data.size
+    # A stable sort of 16-bit keys is a radix sort: far faster than sorting int64.
+    by_cell = np.argsort(cell_of.astype(np.uint16) if cols * rows <= 1 << 16 else cell_of, kind="stable")
+    owner = owner[by_cell]
+    first_entry = np.zeros(cols * rows + 1, dtype=np.int64)
+    np.cumsum(np.bincount(cell_of, minlength=cols * rows), out=first_entry[1:])
+    query_cell = (((qx - x0) / cell).astype(np.int64) * rows + ((qy - y0) / cell).astype(np.int64)).clip(
+        0, cols * rows - 1
+    )
+    lo = first_entry[query_cell]
+    counts = first_entry[query_cell + 1] - lo
+    total = int(counts.sum())
+    if total == 0:
+        return empty, empty
+    slot = owner[np.arange(total) + np.repeat(lo - (np.cumsum(counts) - counts), counts)]
+    which = np.repeat(np.arange(queries.size), counts)
+    q, d = queries[which], data[slot]
+    if after:
+        later = np.flatnonzero(d > q)
+        which, slot, q, d = which[later], slot[later], q[later], d[later]
+    gap_x, gap_y = qx[which] - dx[slot], qy[which] - dy[slot]
+    limit = qrho[which] + drho[slot]
+    keep = np.flatnonzero(gap_x * gap_x + gap_y * gap_y <= limit * limit)
+    return q[keep], d[keep]
+
+
+_NUMPY_DTYPES = (torch.float32, torch.float64)
+"""Dtypes whose torch tensors numpy can write in place."""
+
+
+def _float64(boxes: torch.Tensor) -> Array:
+    return boxes.detach().to(torch.float64).numpy()
+
+
+def _np_rotated_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``rotated_iou``'s numpy kernel, for float CPU ``[N, 5] x [M, 5]`` boxes."""
+    n, m = a.shape[0], b.shape[0]
+    out = torch.zeros(n, m, dtype=a.dtype)
+    if n and m:
+        values = out.numpy() if a.dtype in _NUMPY_DTYPES else np.zeros((n, m))
+        table = np.concatenate([np_box_table(_float64(a)), np_box_table(_float64(b))], axis=1)
+        alive = np.flatnonzero(table[_AREA] > 0)
+        rows, columns = alive[alive < n], alive[alive >= n]
+        step = max(1, _DENSE_CHUNK // max(columns.size, 1))  # bounds the pairs in memory at once
+        for start in range(0, rows.size, step):
+            i, j = np_near_pairs(table, rows[start : start + step], columns)
+            if i.size:
+                values[i, j - n] = np_table_iou(np.take(table, i, axis=1), np.take(table, j, axis=1))
+        if a.dtype not in _NUMPY_DTYPES:
+            out.copy_(torch.from_numpy(values))
+    return out

@@ -10,6 +10,10 @@ shapely doing the same work in the same process as the baseline:
 * **ONMS of 2000 candidates**: a crowded frame before NMS, 91 people with about 22 jittered
   candidates each, IoU threshold 0.45. Baselines: Algorithm 1 as a plain shapely loop (each box
   against every kept box), and the same loop skipping pairs whose bounding circles are apart.
+
+The public ops run their numpy kernels on CPU tensors; their torch kernels (used on other devices)
+are timed on the same CPU for comparison. Speed-ups are given from wall and from CPU time (on a
+loaded machine the CPU ratio is the steadier one); the load average is printed.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -143,8 +148,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("bench geometry: shapely is needed for the baseline (pip install shapely)") from None
     import torch
 
-    from models.onms import onms
-    from models.rotated_iou import rotated_iou
+    from models.onms import _torch_onms, onms
+    from models.rotated_iou import _torch_rotated_iou, rotated_iou
 
     if args.runs < 1 or args.baseline_runs < 1 or (args.threads is not None and args.threads < 1):
         from service.errors import UsageError
@@ -174,13 +179,24 @@ def run(args: argparse.Namespace) -> int:
         cpu_seconds[f"{name}|{impl}"] = cpu
         return wall
 
-    iou32 = measure("iou 1000x1000", "torch float32", lambda: rotated_iou(truth, found), args.runs)
+    load_before = os.getloadavg()[0]
+    iou32 = measure("iou 1000x1000", "rotated_iou float32", lambda: rotated_iou(truth, found), args.runs)
     t64, f64 = truth.double(), found.double()
-    iou64 = measure("iou 1000x1000", "torch float64", lambda: rotated_iou(t64, f64), args.runs)
+    iou64 = measure("iou 1000x1000", "rotated_iou float64", lambda: rotated_iou(t64, f64), args.runs)
+    iou_torch = measure(
+        "iou 1000x1000", "torch kernel float32", lambda: _torch_rotated_iou(truth, found), args.runs
+    )
     iou_base = measure(
         "iou 1000x1000", "shapely loop", lambda: shapely_iou_loop(truth, found), args.baseline_runs
     )
-    nms32 = measure("onms 2000", "torch float32", lambda: onms(candidates, scores, ONMS_THRESHOLD), args.runs)
+    nms32 = measure("onms 2000", "onms float32", lambda: onms(candidates, scores, ONMS_THRESHOLD), args.runs)
+    rank = torch.sort(scores, descending=True, stable=True).indices
+    nms_torch = measure(
+        "onms 2000",
+        "torch kernel float32",
+        lambda: _torch_onms(candidates, rank, ONMS_THRESHOLD),
+        args.runs,
+    )
     nms_base = measure(
         "onms 2000",
         "shapely loop",
@@ -194,20 +210,25 @@ def run(args: argparse.Namespace) -> int:
         args.baseline_runs,
     )
 
+    load = 0.5 * (load_before + os.getloadavg()[0])
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads; medians of {args.runs} runs "
-        f"(shapely: {args.baseline_runs})"
+        f"(shapely: {args.baseline_runs}); load average {load:.1f} on {os.cpu_count()} CPUs"
     )
     print(f"{'workload':<16}{'implementation':<32}{'wall ms':>10}{'cpu ms':>10}")
     for name, impl, wall, cpu in rows:
         print(f"{name:<16}{impl:<32}{wall * 1e3:>10.2f}{cpu * 1e3:>10.2f}")
+    times = cpu_seconds
+    iou_cpu_ratio = times["iou 1000x1000|shapely loop"] / times["iou 1000x1000|rotated_iou float32"]
+    nms_cpu_ratio = times["onms 2000|shapely loop"] / times["onms 2000|onms float32"]
     print(
-        f"iou: float32 {iou_base / iou32:.0f}x, float64 {iou_base / iou64:.0f}x faster than shapely; "
-        f"max |diff| float64 vs shapely {iou_error:.1e}"
+        f"iou: float32 {iou_base / iou32:.0f}x (CPU time {iou_cpu_ratio:.0f}x), float64 "
+        f"{iou_base / iou64:.0f}x faster than shapely; max |diff| float64 vs shapely {iou_error:.1e}"
     )
     print(
-        f"onms: {nms_base / nms32:.0f}x faster than the shapely loop, {nms_base_filtered / nms32:.0f}x than "
-        f"with the circle filter; kept {kept.numel()} of {candidates.shape[0]}, same as shapely: {agree}"
+        f"onms: {nms_base / nms32:.0f}x (CPU time {nms_cpu_ratio:.0f}x) faster than the shapely loop, "
+        f"{nms_base_filtered / nms32:.0f}x than with the circle filter; kept {kept.numel()} of "
+        f"{candidates.shape[0]}, same as shapely: {agree}"
     )
     if args.json:
         print(
@@ -218,16 +239,21 @@ def run(args: argparse.Namespace) -> int:
                     "iou_1000x1000_float32_ms": iou32 * 1e3,
                     "iou_1000x1000_float64_ms": iou64 * 1e3,
                     "iou_1000x1000_shapely_ms": iou_base * 1e3,
+                    "iou_1000x1000_torch_kernel_ms": iou_torch * 1e3,
+                    "iou_speedup_float32_cpu": iou_cpu_ratio,
                     "iou_speedup_float32": iou_base / iou32,
                     "iou_max_abs_diff_float64": iou_error,
                     "onms_2000_ms": nms32 * 1e3,
                     "onms_2000_shapely_ms": nms_base * 1e3,
+                    "onms_2000_torch_kernel_ms": nms_torch * 1e3,
+                    "onms_speedup_cpu": nms_cpu_ratio,
                     "onms_2000_shapely_circle_filter_ms": nms_base_filtered * 1e3,
                     "onms_speedup": nms_base / nms32,
                     "onms_speedup_vs_filtered": nms_base_filtered / nms32,
                     "onms_kept": kept.numel(),
                     "onms_agrees_with_shapely": agree,
                     "cpu_ms": {key: value * 1e3 for key, value in cpu_seconds.items()},
+                    "load_average": load,
                 }
             )
         )

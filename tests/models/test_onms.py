@@ -174,3 +174,45 @@ def test_mismatched_shapes_are_refused() -> None:
         onms(torch.zeros(3, 5), torch.zeros(4), 0.5)
     with pytest.raises(ValueError, match=r"scores must have shape \[3\]"):
         onms(torch.zeros(3, 5), torch.zeros(3, 1), 0.5)
+
+
+@settings(max_examples=40, deadline=None)
+@given(crowds(), st.floats(0.05, 0.95))
+def test_numpy_and_torch_kernels_agree(crowd: tuple[torch.Tensor, torch.Tensor], threshold: float) -> None:
+    import models.onms as onms_module
+
+    boxes, scores = crowd
+    order = torch.sort(scores, descending=True, stable=True).indices
+    expected = onms_module._torch_onms(boxes, order, threshold).tolist()
+    assert onms(boxes, scores, threshold).tolist() == expected
+    first_block = onms_module._FIRST_BLOCK
+    try:  # small rank blocks, so that the later blocks meet boxes kept in earlier ones
+        onms_module._FIRST_BLOCK = 3
+        assert onms(boxes, scores, threshold).tolist() == expected
+    finally:
+        onms_module._FIRST_BLOCK = first_block
+
+
+def test_a_large_crowd_matches_the_torch_kernel() -> None:
+    # Enough boxes for several rank blocks (the numpy kernel's first block is N / 5).
+    import models.onms as onms_module
+
+    g = torch.Generator().manual_seed(3)
+    people = torch.cat(
+        [
+            torch.rand(60, 2, generator=g) * 1500,
+            40 + torch.rand(60, 1, generator=g) * 30,
+            90 + torch.rand(60, 1, generator=g) * 60,
+            torch.rand(60, 1, generator=g) * 180,
+        ],
+        dim=1,
+    ).double()
+    boxes = people.repeat_interleave(20, dim=0)
+    boxes[:, :2] += torch.randn(boxes.shape[0], 2, generator=g, dtype=F64) * 10
+    boxes[:, 4] += torch.randn(boxes.shape[0], generator=g, dtype=F64) * 10
+    scores = torch.rand(boxes.shape[0], generator=g, dtype=F64)
+    order = torch.sort(scores, descending=True, stable=True).indices
+    for threshold in (0.3, 0.45, 0.7):
+        kept = onms(boxes, scores, threshold).tolist()
+        assert kept == onms_module._torch_onms(boxes, order, threshold).tolist()
+        assert 50 <= len(kept) < boxes.shape[0] // 2

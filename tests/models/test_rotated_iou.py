@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 from hypothesis import given, settings
@@ -220,22 +221,105 @@ def test_candidate_pairs_are_exactly_the_meeting_circles(seed: int, n: int, spre
     assert got == {(p, q) for p, q in expected}
 
 
-def test_far_apart_pairs_are_never_clipped(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize(
+    ("kernel", "clip"), [("numpy", "np_intersection_area"), ("torch", "intersection_area")]
+)
+def test_far_apart_pairs_are_never_clipped(monkeypatch: pytest.MonkeyPatch, kernel: str, clip: str) -> None:
     clipped: list[int] = []
-    real = rotated.intersection_area
+    real = getattr(rotated, clip)
 
     def counting(ta: torch.Tensor, tb: torch.Tensor) -> torch.Tensor:
         clipped.append(ta.shape[1])
         return real(ta, tb)
 
-    monkeypatch.setattr(rotated, "intersection_area", counting)
+    monkeypatch.setattr(rotated, clip, counting)
     # 50 boxes in a row 100 px apart, each overlapping only itself in the other set.
     a = torch.tensor([[100.0 * k, 0.0, 30.0, 60.0, 10.0 * k] for k in range(50)])
     b = a + torch.tensor([5.0, 0.0, 0.0, 0.0, 3.0])
-    iou = rotated_iou(a, b)
+    iou = rotated_iou(a, b) if kernel == "numpy" else rotated._torch_rotated_iou(a, b)
     assert clipped == [50]
     assert (iou.diagonal() > 0.5).all()
     assert (iou - torch.diag(iou.diagonal())).abs().sum() == 0
+
+
+def _awkward_pairs(seed: int, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``[k, 5]`` pairs of boxes: random overlaps plus identical, aligned, touching, half-turned,
+    nested and zero-area ones (the cases where clipping kernels go wrong)."""
+    g = torch.Generator().manual_seed(seed)
+
+    def random_boxes() -> torch.Tensor:
+        return torch.cat(
+            [
+                torch.rand(k, 2, generator=g, dtype=F64) * 60,
+                5 + torch.rand(k, 2, generator=g, dtype=F64) * 80,
+                torch.rand(k, 1, generator=g, dtype=F64) * 720 - 360,
+            ],
+            dim=1,
+        )
+
+    a, b = random_boxes(), random_boxes()
+    part = k // 8
+    b[:part] = a[:part]  # identical
+    sl = slice(part, 2 * part)  # same angle, sharing a side line, shifted along it
+    b[sl] = a[sl]
+    b[sl, 3] = a[sl, 3] * 0.5
+    rad = torch.deg2rad(a[sl, 4])
+    b[sl, 0] = a[sl, 0] - torch.sin(rad) * a[sl, 3] * 0.25
+    b[sl, 1] = a[sl, 1] + torch.cos(rad) * a[sl, 3] * 0.25
+    sl = slice(2 * part, 3 * part)  # touching side by side
+    b[sl] = a[sl]
+    rad = torch.deg2rad(a[sl, 4])
+    b[sl, 0] = a[sl, 0] + torch.cos(rad) * a[sl, 2]
+    b[sl, 1] = a[sl, 1] + torch.sin(rad) * a[sl, 2]
+    sl = slice(3 * part, 4 * part)  # upright and quarter or half turns
+    a[sl, 4] = 0.0
+    b[sl, 4] = 90.0 * torch.randint(-2, 3, (part,), generator=g).to(F64)
+    sl = slice(4 * part, 5 * part)  # nested, same centre
+    b[sl] = a[sl]
+    b[sl, 2:4] = a[sl, 2:4] * 0.3
+    a[5 * part : 5 * part + 3, 2] = 0.0  # zero area
+    return a, b
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_numpy_and_torch_kernels_agree(seed: int) -> None:
+    a, b = _awkward_pairs(seed, 400)
+    ta, tb = rotated.box_table(a), rotated.box_table(b)
+    na, nb = rotated.np_box_table(a.numpy()), rotated.np_box_table(b.numpy())
+    assert np.allclose(na, ta.numpy(), rtol=0, atol=1e-12)
+    live = (ta[rotated._AREA] > 0) & (tb[rotated._AREA] > 0)
+    expected = rotated.intersection_area(ta, tb).numpy()[live.numpy()]
+    got = rotated.np_intersection_area(na, nb)[live.numpy()]
+    assert np.isfinite(got).all()
+    assert np.allclose(got, expected, rtol=1e-9, atol=1e-9)
+    bound = rotated.intersection_bound(ta, tb).numpy()
+    upper, lower = rotated.np_intersection_bounds(na, nb)
+    assert np.allclose(upper, bound, rtol=1e-12, atol=1e-9)
+    exact = rotated.np_intersection_area(na, nb)
+    assert (lower <= exact + 1e-9).all() and (exact <= upper + 1e-9).all()
+    assert torch.allclose(rotated_iou_pairs(a, b), rotated.table_iou(ta, tb), rtol=0, atol=1e-9)
+    # The whole matrix too, in both dtypes (the numpy kernel computes in float64).
+    assert torch.allclose(rotated_iou(a, b), rotated._torch_rotated_iou(a, b), rtol=0, atol=1e-9)
+    single = rotated_iou(a.float(), b.float())
+    assert single.dtype == torch.float32
+    assert torch.allclose(single, rotated._torch_rotated_iou(a.float(), b.float()), rtol=0, atol=1e-4)
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 300), st.integers(1, 300), st.floats(20, 3000))
+def test_near_pairs_are_exactly_the_meeting_circles(seed: int, n: int, m: int, spread: float) -> None:
+    g = torch.Generator().manual_seed(seed)
+    boxes = torch.cat(
+        [torch.rand(n + m, 2, generator=g) * spread, 1 + torch.rand(n + m, 2, generator=g) * 120],
+        dim=1,
+    ).double()
+    boxes = torch.cat([boxes, torch.zeros(n + m, 1, dtype=F64)], dim=1)
+    table = rotated.np_box_table(boxes.numpy())
+    rows, columns = np.arange(n), np.arange(n, n + m)
+    got = set(zip(*(x.tolist() for x in rotated.np_near_pairs(table, rows, columns)), strict=True))
+    radius = bounding_radius(boxes)
+    meet = torch.cdist(boxes[:n, :2], boxes[n:, :2]) <= radius[:n, None] + radius[None, n:]
+    assert got == {(p, q + n) for p, q in meet.nonzero().tolist()}
 
 
 def test_results_carry_no_gradient() -> None:
