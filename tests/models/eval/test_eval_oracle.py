@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import coco_oracle, make_dataset, oracle_ap
+from eval_support import coco_oracle, make_dataset, oracle_ap
 
 from models.data.formats import Dataset, DetectionRecord, load_dataset
 from models.eval import evaluate

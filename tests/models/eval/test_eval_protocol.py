@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import coco_oracle, dets, make_dataset, oracle_ap
+from eval_support import coco_oracle, dets, make_dataset, oracle_ap
 
 from models.errors import DataError
 from models.eval import evaluate

@@ -10,7 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from conftest import dets, make_dataset
+from eval_support import dets, make_dataset
 
 from models.data.formats import (
     Dataset,

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from conftest import Live, raw_ws_handshake
+from api_support import Live, raw_ws_handshake
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 

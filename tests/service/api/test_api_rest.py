@@ -6,7 +6,7 @@ import time
 
 import cv2
 import numpy as np
-from conftest import HEIGHT, WIDTH, Live, MemoryHistory
+from api_support import HEIGHT, WIDTH, Live, MemoryHistory
 
 
 def test_api_health_reports_cameras_and_degraded_parts(live: Live) -> None:

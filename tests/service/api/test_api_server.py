@@ -8,7 +8,7 @@ import time
 
 import httpx
 import pytest
-from conftest import Live
+from api_support import Live
 from starlette.requests import Request
 from starlette.responses import JSONResponse
 from starlette.types import Receive, Scope, Send

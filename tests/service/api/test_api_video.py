@@ -10,7 +10,7 @@ from pathlib import Path
 
 import av
 import pytest
-from conftest import HEIGHT, WIDTH, Live, raw_ws_handshake
+from api_support import HEIGHT, WIDTH, Live, raw_ws_handshake
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
