@@ -65,6 +65,26 @@ class CameraConfig(Section):
     )
     roi: Roi | None = Field(None, title="Region of interest", description="Only people inside are counted.")
     enabled: bool = Field(True, description="Set false to keep a camera in the file without running it.")
+    open_timeout_s: float = Field(
+        10.0, gt=0, le=120, description="Give up opening the source after this many seconds."
+    )
+    stall_timeout_s: float = Field(
+        5.0, gt=0, le=60, description="No frame for this many seconds: the camera is stalled and reopened."
+    )
+    reconnect_min_s: float = Field(
+        1.0, gt=0, le=60, description="First delay before reopening a failed source (doubles each try)."
+    )
+    reconnect_max_s: float = Field(
+        30.0,
+        gt=0,
+        le=300,
+        description="Longest delay between reopening tries (jitter stays inside [min, max]).",
+    )
+    max_failures: int | None = Field(
+        None,
+        ge=1,
+        description="Give up (state 'failed') after this many failed opens in a row; never when empty.",
+    )
 
     @field_validator("id")
     @classmethod
@@ -106,7 +126,10 @@ class ModelConfig(Section):
         description="Detection passes per second per camera; as fast as possible when empty.",
     )
     threads: int | None = Field(
-        None, ge=1, le=256, description="torch intra-op threads; all cores when empty."
+        None,
+        ge=1,
+        le=256,
+        description="torch intra-op threads; when empty, the cores minus one (decoding and encoding need the rest).",
     )
     smoothing_window: int = Field(
         5, ge=1, le=301, description="Counts in the median that gives the smoothed count."
@@ -200,6 +223,13 @@ class DaemonConfig(Section):
     store: StoreConfig = Field(default_factory=StoreConfig, description="Count history.")
     data_dir: Path = Field(Path("./occupancy-data"), description="Writable folder for the history database.")
     log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="Log verbosity.")
+    frame_path_nice: int = Field(
+        5,
+        ge=0,
+        le=19,
+        description="Niceness added to the decode and encode threads so that, when the CPU is short, "
+        "the detector (the counts) gets it first; 0 treats them alike.",
+    )
 
     @field_validator("cameras")
     @classmethod

@@ -1,0 +1,86 @@
+# fisheye occupancy - example daemon configuration (every option, with its default).
+# Check a file with:  occupancy config check FILE     (exit 2 and file:line:column of the first error)
+# Run it with:        occupancy serve --config FILE    (flags override the file)
+# Unknown keys are errors. Times are seconds, sizes pixels, unless a name says otherwise.
+
+cameras:                          # the cameras; ids must be unique
+  - id: lobby                     # letters, digits, '-' and '_' (used in URLs and Zenoh keys)
+    name: Lobby                   # shown on the dashboard; defaults to the id
+    # rtsp:// or rtsps:// URL, http(s):// (MJPEG or HLS .m3u8), a video file, an image folder or
+    # glob (played in name order), or a V4L2 device such as /dev/video0.
+    # Credentials in the URL never appear in logs, status messages or API answers.
+    source: rtsp://viewer:secret@192.168.1.20:554/stream1
+    rtsp_transport: tcp           # tcp | udp (tcp survives NAT and packet loss)
+    loop: false                   # files and image sequences: start again at the end
+    fps: null                     # cap on frames taken per second (null: every frame)
+    roi:                          # region of interest in the camera's own pixels (null: all)
+      type: circle                # circle: cx, cy, r
+      cx: 1024
+      cy: 1024
+      r: 1000
+    enabled: true                 # false keeps the camera in the file without running it
+    open_timeout_s: 10.0          # give up opening the source after this long
+    stall_timeout_s: 5.0          # no frame this long: state 'stalled', then reopen
+    reconnect_min_s: 1.0          # first reconnect delay; doubles each try (+-25 % jitter, kept
+                                  # between reconnect_min_s and reconnect_max_s)
+    reconnect_max_s: 30.0         # longest reconnect delay
+    max_failures: null            # failed opens in a row before 'failed' (null: retry forever
+                                  # for live sources, 3 for files and image sequences)
+  - id: meeting
+    source: /var/lib/occupancy/meeting.mp4
+    loop: true
+    roi:
+      type: polygon               # polygon: a person counts when the box centre is inside
+      points: [[100, 100], [1900, 100], [1900, 1900], [100, 1900]]
+
+model:                            # the detector (SARM rotated-YOLO + ONMS)
+  weights: null                   # a .pt (or .onnx with backend onnxruntime); null: bundled default
+  variant: null                   # refuse weights of another variant (null: any)
+  input_size: null                # square network input, a multiple of 32 (null: the weights' own)
+  backend: torch                  # torch | onnxruntime
+  device: cpu                     # torch device: cpu, cuda, cuda:1 ...
+  conf_threshold: null            # counting threshold (null: the weights' own)
+  nms_threshold: null             # ONMS rotated-IoU threshold (null: the weights' own)
+  detect_hz: null                 # detection passes per second per camera (null: as fast as it can)
+  threads: null                   # torch intra-op threads (null: cores minus one)
+  smoothing_window: 5             # the smoothed count is the median of this many last counts
+
+video:                            # the annotated H.264 stream, one encoder per camera
+  max_side: 1024                  # longest side of the output (scaled down only)
+  fps: null                       # cap on the output frame rate (null: the source's)
+  bitrate_kbps: 2000              # target bit rate
+  gop: 30                         # frames from one keyframe to the next (fixed; SPS/PPS on each)
+  preset: ultrafast               # x264 preset: ultrafast superfast veryfast faster fast medium
+  jpeg_quality: 80                # snapshots and the MJPEG stream
+
+zenoh:                            # Eclipse Zenoh publishing
+  enabled: true
+  mode: peer                      # peer | client (of a router) | router
+  listen: []                      # e.g. [tcp/0.0.0.0:7447]
+  connect: []                     # e.g. [tcp/router.local:7447]
+  scouting: false                 # multicast discovery of peers
+  key_prefix: occupancy           # keys: {prefix}/{camera}/count, detections, video, status
+  publish_video: true             # H.264 access units on {prefix}/{camera}/video
+
+http:                             # HTTP/WebSocket API and the web pages
+  enabled: true
+  host: 127.0.0.1                 # 0.0.0.0 for every interface
+  port: 8080                      # 0: any free port
+  token: null                     # bearer token for the API (OCCUPANCY_TOKEN overrides)
+  open_health: true               # /api/v1/health without the token
+  open_metrics: false             # /metrics without the token
+  cors_origins: []                # allowed browser origins
+  max_video_clients: 32           # concurrent video clients
+  max_body_bytes: 65536           # larger request bodies get 413
+  shutdown_timeout_s: 3.0         # grace period for open connections on exit
+
+store:                            # SQLite count history in data_dir (WAL)
+  enabled: true
+  retention_days: 30              # rows older than this are deleted
+  flush_interval_s: 1.0           # rows are committed in one batch this often; a SIGKILL loses at
+                                  # most this long of counts (nothing on SIGTERM)
+
+data_dir: ./occupancy-data        # writable folder for history.sqlite3
+log_level: info                   # debug | info | warning | error
+frame_path_nice: 5                # niceness added to decode/encode threads: when the CPU is short
+                                  # the detector (the counts) gets it first; 0 treats them alike

@@ -1,0 +1,307 @@
+"""The one wiring module: config -> hub -> store -> sources -> pipeline -> publishers -> API.
+
+``Daemon(config).start()`` runs everything in threads of this process and returns; ``stop()`` shuts
+it down in reverse order (sources, pipeline, publishers, API, then the history flush).
+``run_until_signal`` is what ``occupancy serve`` calls: it owns SIGTERM/SIGINT handling.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from service.config.model import DaemonConfig
+from service.errors import OccupancyError, StoreError, UsageError
+from service.hub import Hub
+from service.pipeline import BatchDetector, Pipeline
+from service.sources import SourceReader, StallWatchdog, redact_url
+from service.store import HistoryStore
+from service.types import CameraInfo
+
+log = logging.getLogger(__name__)
+
+STOP_BUDGET_S = 4.0
+"""``stop()`` returns within about this many seconds (SIGTERM must end the process within 5 s)."""
+
+
+def default_torch_threads() -> int:
+    """Intra-op threads for the detector: every core but one, which the frame path needs.
+
+    Measured on the 2-core box: two threads spinning against the decode/encode threads cost six
+    times the CPU of one thread for the same pass (BENCHMARKS.md, Pipeline).
+    """
+    return max(1, (os.cpu_count() or 1) - 1)
+
+
+def load_configured_detector(config: DaemonConfig) -> BatchDetector:
+    """The detector the ``model`` section names (``models.load_detector``)."""
+    import models
+
+    m = config.model
+    return models.load_detector(
+        weights=m.weights,
+        variant=m.variant,
+        input_size=m.input_size,
+        device=m.device,
+        backend=m.backend,
+        conf_threshold=m.conf_threshold,
+        nms_threshold=m.nms_threshold,
+        threads=m.threads or default_torch_threads(),
+    )
+
+
+def web_root() -> Path | None:
+    """``clients/web`` (the dashboard and viewer pages), found without importing ``clients``."""
+    spec = importlib.util.find_spec("clients")
+    if spec is None or spec.origin is None:
+        return None
+    folder = Path(spec.origin).parent / "web"
+    return folder if folder.is_dir() else None
+
+
+def camera_infos(config: DaemonConfig) -> list[CameraInfo]:
+    """The enabled cameras as the API shows them (source URLs without credentials)."""
+    return [
+        CameraInfo(
+            id=c.id,
+            name=c.name,
+            source=redact_url(c.source),
+            roi=c.roi.model_dump() if c.roi is not None else None,
+        )
+        for c in config.cameras
+        if c.enabled
+    ]
+
+
+@dataclass
+class _Part:
+    """A started optional part (publisher, API server) and how to stop it."""
+
+    name: str
+    stop: Any
+
+
+class Daemon:
+    """The whole daemon in-process (for ``occupancy serve``, ``occupancy demo`` and tests).
+
+    Attributes after ``start()``: ``hub`` (live state), ``store`` (history; None when disabled or
+    when the database could not be opened: ``hub.degraded["store"]`` says why), ``pipeline``,
+    ``readers`` (one ``SourceReader`` per camera), ``http_port`` (the bound port, None without HTTP),
+    ``zenoh`` (the publisher, None when disabled or not installed).
+    """
+
+    def __init__(self, config: DaemonConfig, *, detector: BatchDetector | None = None) -> None:
+        cameras = [c for c in config.cameras if c.enabled]
+        if not cameras:
+            raise UsageError("no cameras configured: give --source or a config file with cameras")
+        self.config = config
+        self.cameras = cameras
+        self.hub = Hub(camera_infos(config))
+        self._detector = detector
+        self.store: HistoryStore | None = None
+        self.pipeline: Pipeline | None = None
+        self.readers: list[SourceReader] = []
+        self.watchdog: StallWatchdog | None = None
+        self.http_port: int | None = None
+        self.api_server: Any = None
+        self.zenoh: Any = None
+        self._parts: list[_Part] = []
+        self._stopped = threading.Event()
+        self._started = False
+
+    # -- start --------------------------------------------------------------------------------
+    def start(self) -> Daemon:
+        cfg = self.config
+        if cfg.http.token is None and os.environ.get("OCCUPANCY_TOKEN"):
+            cfg.http.token = os.environ["OCCUPANCY_TOKEN"]
+        detector = self._detector or load_configured_detector(cfg)
+        self._start_store()
+        sinks = [self.store.record] if self.store is not None else []
+        self.pipeline = Pipeline(
+            self.cameras, self.hub, detector, cfg.model, cfg.video, sinks=sinks, nice=cfg.frame_path_nice
+        )
+        input_size = int(getattr(detector, "input_size", 0) or 0)
+        work_side = max(cfg.video.max_side, input_size)
+        for camera in self.cameras:
+            cam = self.hub.get(camera.id)
+            assert cam is not None
+            mailbox = self.pipeline.mailbox(camera.id)
+            self.readers.append(
+                SourceReader(camera, cam, mailbox, work_side=work_side, nice=cfg.frame_path_nice)
+            )
+        self.watchdog = StallWatchdog(self.readers)
+        self.pipeline.start()
+        for reader in self.readers:
+            reader.start()
+        self.watchdog.start()
+        self._started = True
+        try:
+            if cfg.zenoh.enabled:
+                self._start_zenoh()
+            if cfg.http.enabled:
+                self._start_http()
+        except BaseException:
+            self.stop()
+            raise
+        log.info(
+            "daemon running: %d camera(s)%s",
+            len(self.cameras),
+            f", http port {self.http_port}" if self.http_port else "",
+        )
+        return self
+
+    def _start_store(self) -> None:
+        store_cfg = self.config.store
+        if not store_cfg.enabled:
+            return
+        try:
+            self.store = HistoryStore(
+                self.config.data_dir,
+                retention_days=store_cfg.retention_days,
+                flush_interval_s=store_cfg.flush_interval_s,
+                on_degraded=self._store_degraded,
+            )
+        except StoreError as err:
+            log.error("%s; running without history", err)
+            self.hub.degraded["store"] = str(err)
+            return
+        self.store.start()
+        self._parts.append(_Part("store", self.store.close))
+
+    def _store_degraded(self, reason: str | None) -> None:
+        if reason:
+            self.hub.degraded["store"] = reason
+        else:
+            self.hub.degraded.pop("store", None)
+
+    def _start_zenoh(self) -> None:
+        try:
+            module = importlib.import_module("service.publishers.zenoh")
+        except ModuleNotFoundError as err:
+            log.warning("Zenoh publishing is enabled but not available here (%s)", err)
+            self.hub.degraded["zenoh"] = "not installed"
+            return
+        self.zenoh = module.ZenohPublisher(self.hub, self.config.zenoh, self.store)
+        self.zenoh.start()
+        self._parts.append(_Part("zenoh", self.zenoh.close))
+
+    def _start_http(self) -> None:
+        try:
+            api = importlib.import_module("service.api")
+            server_module = importlib.import_module("service.api.server")
+        except ModuleNotFoundError as err:
+            log.warning("HTTP is enabled but the API is not available here (%s)", err)
+            self.hub.degraded["http"] = "not installed"
+            return
+        app = api.create_app(
+            self.hub,
+            self.store,
+            self.config.http,
+            web_root=web_root(),
+            jpeg_quality=self.config.video.jpeg_quality,
+        )
+        self.api_server = server_module.ApiServer(app, self.config.http)
+        try:
+            self.api_server.start()
+        except OccupancyError as err:
+            if "cannot listen" in str(err):  # the address is taken or not ours: fix --http / http.port
+                raise UsageError(str(err)) from None
+            raise
+        self.http_port = int(self.api_server.port)
+        self._parts.append(_Part("http", self.api_server.stop))
+
+    # -- stop ---------------------------------------------------------------------------------
+    def stop(self) -> None:
+        """Stop everything (idempotent); pending history is committed first. Returns within ~4 s.
+
+        Order: sources and pipeline are told to stop and given ~1.5 s; then the history store
+        commits and closes (so a slow network shutdown cannot cost rows); then Zenoh and HTTP.
+        """
+        if self._stopped.is_set():
+            return
+        self._stopped.set()
+        deadline = time.monotonic() + STOP_BUDGET_S
+        threads_deadline = time.monotonic() + 1.5
+        if self.watchdog is not None:
+            self.watchdog.stop()
+        for reader in self.readers:
+            reader.stop()
+        if self.pipeline is not None:
+            self.pipeline.stop(timeout=0.0)
+            self.pipeline.join(max(0.0, threads_deadline - time.monotonic()))
+        for reader in self.readers:  # a reader blocked in a read returns at its socket timeout
+            reader.join(max(0.0, threads_deadline - time.monotonic()))
+        order = {"store": 0, "zenoh": 1, "http": 2}
+        for part in sorted(self._parts, key=lambda p: order.get(p.name, 3)):
+            try:
+                part.stop()
+            except Exception:
+                log.exception("stopping %s failed", part.name)
+        if time.monotonic() > deadline:
+            log.warning("stopping took %.1f s longer than planned", time.monotonic() - deadline)
+        log.info("daemon stopped")
+
+    def lingering_threads(self) -> list[str]:
+        """Names of the daemon's threads still running after ``stop()`` (blocked in native code)."""
+        names = [r._thread.name for r in self.readers if r.alive]
+        if self.pipeline is not None:
+            names += self.pipeline.alive_threads()
+        return names
+
+    @property
+    def stopped(self) -> bool:
+        return self._stopped.is_set()
+
+    def __enter__(self) -> Daemon:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def run_until_signal(daemon: Daemon, *, on_started: Any = None) -> int:
+    """Start ``daemon``, wait for SIGTERM or SIGINT, stop it, and return the exit code (0)."""
+    wake = threading.Event()
+    received: list[int] = []
+
+    def handler(signum: int, _frame: FrameType | None) -> None:
+        received.append(signum)
+        wake.set()
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        daemon.start()
+        if on_started is not None:
+            on_started(daemon)
+        while not wake.wait(1.0):
+            pass
+        log.info("signal %s: stopping", signal.Signals(received[0]).name if received else "?")
+    finally:
+        daemon.stop()
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+    return 0
+
+
+def exit_if_lingering(daemon: Daemon, code: int) -> int:
+    """After ``stop()``: if a thread is still inside native code (a long detector pass, a blocked
+    read), end the process now with ``code`` rather than let interpreter shutdown abort under it.
+    History is already committed at this point. Returns ``code`` when nothing lingers."""
+    lingering = daemon.lingering_threads()
+    if not lingering:
+        return code
+    log.warning("exiting with threads still busy: %s", ", ".join(lingering))
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

@@ -1,0 +1,78 @@
+"""``occupancy serve``: run the daemon until SIGTERM/SIGINT (exit 0 after a clean stop)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from service.app import Daemon
+    from service.config.model import DaemonConfig
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--config", metavar="FILE", help="YAML configuration file (see deploy/config.example.yaml)"
+    )
+    parser.add_argument(
+        "--source",
+        action="append",
+        default=[],
+        metavar="URL_OR_PATH",
+        help="a camera (rtsp://, http(s)://, file, image folder or glob, /dev/videoN); repeat for more; "
+        "replaces the file's cameras, named cam0, cam1, ...",
+    )
+    parser.add_argument("--loop", action="store_true", help="play files and image sequences in a loop")
+    parser.add_argument("--http", metavar="HOST:PORT", help="bind the HTTP API here (port 0: any free port)")
+    parser.add_argument(
+        "--zenoh-listen", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/0.0.0.0:7447"
+    )
+    parser.add_argument(
+        "--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/router:7447"
+    )
+    parser.add_argument("--data-dir", metavar="DIR", help="writable folder for the history database")
+    parser.add_argument("--weights", metavar="FILE", help="detector weights (default: the bundled ones)")
+
+
+def build_config(args: argparse.Namespace) -> DaemonConfig:
+    """The configuration from ``--config`` with every flag applied."""
+    from service.config.load import apply_overrides, load_config
+    from service.config.model import DaemonConfig
+
+    config = load_config(args.config) if args.config else DaemonConfig()
+    config = apply_overrides(
+        config,
+        sources=args.source,
+        loop=args.loop,
+        http=args.http,
+        zenoh_listen=args.zenoh_listen,
+        zenoh_connect=args.zenoh_connect,
+        data_dir=args.data_dir,
+    )
+    if getattr(args, "weights", None):
+        config.model.weights = args.weights
+    return config
+
+
+def announce(daemon: Daemon) -> None:
+    """Print where the daemon serves (stdout, one line each; flushed for supervisors and tests)."""
+    if daemon.http_port is not None:
+        host = daemon.config.http.host
+        shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+        print(f"serving http://{shown}:{daemon.http_port}/", flush=True)
+    cams = ", ".join(f"{r.camera.id}={r.display_source}" for r in daemon.readers)
+    print(f"cameras: {cams}", flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    from service.app import Daemon, exit_if_lingering, run_until_signal
+
+    config = build_config(args)
+    if not args.verbose:
+        logging.getLogger().setLevel(config.log_level.upper())
+    daemon = Daemon(config)
+    code = exit_if_lingering(daemon, run_until_signal(daemon, on_started=announce))
+    sys.stdout.flush()
+    return code

@@ -1,0 +1,174 @@
+"""The detection worker: one thread for every camera, batching the newest frames into one forward pass."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from service.config.model import CameraConfig
+from service.hub import CameraHub
+from service.pipeline.count import MedianSmoother, inside_roi
+from service.sources.frame import Frame, LatestFrame
+from service.types import CountSnapshot, Detection
+
+log = logging.getLogger(__name__)
+
+
+class BatchDetector(Protocol):
+    """What the pipeline needs of ``models.Detector``.
+
+    ``detect_batch(frames)`` takes ``[H, W, 3]`` uint8 BGR frames (sizes may differ) and returns one
+    result per frame with ``.boxes`` ``[N, 5]`` ``[cx, cy, w, h, deg]`` in that frame's pixels and
+    ``.scores`` ``[N]``, after ONMS at the detector's counting threshold.
+    """
+
+    def detect_batch(self, frames: list[np.ndarray]) -> Sequence[Any]: ...
+
+
+@dataclass(frozen=True, slots=True)
+class Overlay:
+    """The latest detections of one camera, as the annotator draws them (original pixels)."""
+
+    boxes: np.ndarray  # [N, 5] float32
+    counted: np.ndarray  # [N] bool, inside the region of interest
+    count: int
+    frame: int
+
+
+@dataclass
+class CameraSlot:
+    """Per-camera state the detection worker and the output thread share."""
+
+    config: CameraConfig
+    cam: CameraHub
+    mailbox: LatestFrame
+    smoother: MedianSmoother
+    min_interval_s: float = 0.0
+    last_index: int = -1
+    next_due: float = 0.0
+    last_done: float = 0.0
+    overlay: Overlay | None = field(default=None)
+
+
+SnapshotSink = Callable[[CountSnapshot], None]
+
+
+class DetectWorker:
+    """Runs the detector as often as it can (or at ``detect_hz`` per camera) on each camera's newest frame.
+
+    When several cameras have a new frame waiting, they go through one ``detect_batch`` call (at most
+    ``max_batch`` frames). Each result is scaled to original pixels, counted inside the camera's
+    region of interest, smoothed, and published as a ``CountSnapshot`` on ``cam.counts``; ``sinks``
+    (the history store) get it too. A detector error is logged and counted, never fatal.
+    """
+
+    def __init__(
+        self,
+        detector: BatchDetector,
+        slots: list[CameraSlot],
+        *,
+        sinks: Sequence[SnapshotSink] = (),
+        max_batch: int = 8,
+        wake: threading.Event | None = None,
+    ) -> None:
+        self.detector, self.slots, self.sinks = detector, slots, tuple(sinks)
+        self.max_batch = max_batch
+        self.wake = wake or threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="detect", daemon=True)
+        self.passes = 0
+        self.errors = 0
+        self.batch_sizes: list[int] = []
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.wake.set()
+
+    def join(self, timeout: float | None = None) -> bool:
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    def _ready(self, now: float) -> tuple[list[tuple[CameraSlot, Frame]], float]:
+        """Slots with a new frame due now, and how long until the next one is due (if none is)."""
+        ready: list[tuple[CameraSlot, Frame]] = []
+        wait = 0.5
+        for slot in self.slots:
+            frame = slot.mailbox.peek()
+            if frame is None or frame.index <= slot.last_index:
+                continue
+            if now < slot.next_due:
+                wait = min(wait, slot.next_due - now)
+                continue
+            ready.append((slot, frame))
+        ready.sort(key=lambda item: item[1].arrival)
+        return ready[: self.max_batch], wait
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.wake.clear()
+            ready, wait = self._ready(time.monotonic())
+            if not ready:
+                self.wake.wait(wait)
+                continue
+            try:
+                results = self.detector.detect_batch([frame.image for _, frame in ready])
+            except Exception:
+                self.errors += 1
+                log.exception("detector failed on a batch of %d (contained; retrying in 1 s)", len(ready))
+                self._stop.wait(1.0)
+                continue
+            self.passes += 1
+            self.batch_sizes = [*self.batch_sizes[-999:], len(ready)]
+            for (slot, frame), result in zip(ready, results, strict=True):
+                try:
+                    self._publish(slot, frame, result)
+                except Exception:
+                    self.errors += 1
+                    log.exception("camera %s: publishing a count failed (contained)", slot.config.id)
+
+    def _publish(self, slot: CameraSlot, frame: Frame, result: Any) -> None:
+        boxes = np.array(result.boxes, dtype=np.float32).reshape(-1, 5)
+        scores = np.asarray(result.scores, dtype=np.float32).reshape(-1)
+        if frame.scale != 1.0:
+            boxes[:, :4] *= frame.scale  # working pixels -> original pixels
+        counted = inside_roi(boxes, slot.config.roi)
+        count = int(counted.sum())
+        smoothed = slot.smoother.add(count)
+        now = time.monotonic()
+        slot.last_index = frame.index
+        slot.next_due = now + slot.min_interval_s if slot.min_interval_s else 0.0
+        if slot.last_done:
+            inst = 1.0 / max(now - slot.last_done, 1e-6)
+            slot.cam.detect_hz = inst if not slot.cam.detect_hz else 0.8 * slot.cam.detect_hz + 0.2 * inst
+        slot.last_done = now
+        slot.overlay = Overlay(boxes, counted, count, frame.index)
+        detections = tuple(
+            Detection((float(b[0]), float(b[1]), float(b[2]), float(b[3]), float(b[4])), float(s))
+            for b, s, inside in zip(boxes, scores, counted, strict=True)
+            if inside
+        )
+        snapshot = CountSnapshot(
+            camera=slot.config.id,
+            count=count,
+            smoothed=smoothed,
+            timestamp=frame.timestamp,
+            frame=frame.index,
+            detections=detections,
+            latency_s=time.monotonic() - frame.arrival,
+        )
+        slot.cam.counters.detections_run += 1
+        slot.cam.counts.publish(snapshot)
+        for sink in self.sinks:
+            try:
+                sink(snapshot)
+            except Exception:
+                log.exception("a count sink failed (contained)")

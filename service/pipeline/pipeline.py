@@ -1,0 +1,82 @@
+"""The pipeline for a set of cameras: one ``DetectWorker`` for all, one ``CameraOutput`` each."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Sequence
+
+from service.config.model import CameraConfig, ModelConfig, VideoConfig
+from service.hub import Hub
+from service.pipeline.count import MedianSmoother
+from service.pipeline.detect import BatchDetector, CameraSlot, DetectWorker, SnapshotSink
+from service.pipeline.output import CameraOutput
+from service.sources.frame import LatestFrame
+from service.sources.priority import FRAME_PATH_NICE
+
+
+class Pipeline:
+    """Wires each camera's mailbox to the detection worker and to its output thread.
+
+    ``mailbox(camera_id)`` is the ``LatestFrame`` the camera's source must put frames into.
+    """
+
+    def __init__(
+        self,
+        cameras: Sequence[CameraConfig],
+        hub: Hub,
+        detector: BatchDetector,
+        model: ModelConfig,
+        video: VideoConfig,
+        *,
+        sinks: Sequence[SnapshotSink] = (),
+        nice: int = FRAME_PATH_NICE,
+    ) -> None:
+        self.wake = threading.Event()
+        self.slots: list[CameraSlot] = []
+        for camera in cameras:
+            cam = hub.get(camera.id)
+            if cam is None:
+                raise KeyError(f"camera {camera.id} is not on the hub")
+            self.slots.append(
+                CameraSlot(
+                    config=camera,
+                    cam=cam,
+                    mailbox=LatestFrame(on_put=self.wake.set),
+                    smoother=MedianSmoother(model.smoothing_window),
+                    min_interval_s=1.0 / model.detect_hz if model.detect_hz else 0.0,
+                )
+            )
+        self.detect = DetectWorker(detector, self.slots, sinks=sinks, wake=self.wake)
+        self.outputs = [CameraOutput(slot, video, nice=nice) for slot in self.slots]
+
+    def mailbox(self, camera_id: str) -> LatestFrame:
+        for slot in self.slots:
+            if slot.config.id == camera_id:
+                return slot.mailbox
+        raise KeyError(camera_id)
+
+    def start(self) -> None:
+        self.detect.start()
+        for output in self.outputs:
+            output.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Tell every thread to stop and wait up to ``timeout`` seconds in all for them."""
+        self.detect.stop()
+        for output in self.outputs:
+            output.stop()
+        for slot in self.slots:
+            slot.mailbox.close()
+        self.join(timeout)
+
+    def join(self, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        self.detect.join(max(0.0, deadline - time.monotonic()))
+        for output in self.outputs:
+            output.join(max(0.0, deadline - time.monotonic()))
+        return not self.alive_threads()
+
+    def alive_threads(self) -> list[str]:
+        threads = [self.detect._thread, *(o._thread for o in self.outputs)]
+        return [t.name for t in threads if t.is_alive()]

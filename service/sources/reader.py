@@ -1,0 +1,226 @@
+"""One reader thread per camera: open, decode, pace, hand on the latest frame, reconnect on failure."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+
+from service.config.model import CameraConfig
+from service.errors import SourceError
+from service.hub import CameraHub
+from service.sources.backoff import Backoff
+from service.sources.frame import Frame, LatestFrame
+from service.sources.kinds import SourceKind, is_hls, is_live, source_kind
+from service.sources.priority import FRAME_PATH_NICE, lower_current_thread
+from service.sources.redact import redact_text, redact_url, url_secrets
+from service.sources.streams import FrameStream, StallError, open_stream
+from service.types import CameraState, CameraStatus
+
+log = logging.getLogger(__name__)
+
+FILE_MAX_FAILURES = 3
+"""Failed opens in a row after which a file or image sequence is ``failed`` (unless configured)."""
+
+Opener = Callable[[CameraConfig, SourceKind, int], FrameStream]
+
+
+class SourceReader:
+    """Reads one camera in its own thread and puts each frame into ``mailbox`` (latest only).
+
+    States go to ``cam.status`` when they change: ``starting`` -> ``streaming``; no frame for
+    ``stall_timeout_s`` -> ``stalled``; waiting to reopen -> ``reconnecting`` (delays from
+    ``Backoff``: ``reconnect_min_s`` doubling up to ``reconnect_max_s``, with jitter, never zero);
+    ``failed`` after ``max_failures`` failed opens in a row; ``stopped`` at the end of a file that does
+    not loop or on ``stop()``. Files and image sequences are paced at their own frame rate; live
+    sources are read as fast as they deliver. ``camera.fps`` caps the rate by skipping frames before
+    colour conversion.
+    """
+
+    def __init__(
+        self,
+        camera: CameraConfig,
+        cam: CameraHub,
+        mailbox: LatestFrame,
+        *,
+        work_side: int,
+        opener: Opener = open_stream,
+        backoff: Backoff | None = None,
+        nice: int = FRAME_PATH_NICE,
+    ) -> None:
+        self.camera, self.cam, self.mailbox = camera, cam, mailbox
+        self.work_side = work_side
+        self.nice = nice
+        self.kind = source_kind(camera.source)
+        self.live = is_live(self.kind)
+        self.paced = not self.live or is_hls(camera.source)
+        """Frames are handed on at their media time (files, image sequences, HLS playlists)."""
+        self.max_failures = camera.max_failures or (None if self.live else FILE_MAX_FAILURES)
+        self._opener = opener
+        self.backoff = backoff or Backoff(camera.reconnect_min_s, camera.reconnect_max_s)
+        self._secrets = url_secrets(camera.source)
+        self.display_source = redact_url(camera.source)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"source-{camera.id}", daemon=True)
+        self._index = 0
+        self._delivered = False
+        self._state_lock = threading.Lock()
+        self.last_frame_at = 0.0
+        """``time.monotonic()`` of the last frame handed on (0 before the first)."""
+        self._last_state: tuple[CameraState, str] | None = None
+        self.delays: list[float] = []
+        """Every reconnect delay waited, in seconds (the last 100)."""
+
+    # -- life cycle ---------------------------------------------------------------------------
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def join(self, timeout: float | None = None) -> bool:
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    # -- states -------------------------------------------------------------------------------
+    @property
+    def state(self) -> CameraState | None:
+        return self._last_state[0] if self._last_state else None
+
+    def check_stall(self, now: float | None = None) -> bool:
+        """Mark the camera ``stalled`` if it streams but no frame came for ``stall_timeout_s``.
+
+        Called by ``StallWatchdog`` (a read blocked inside FFmpeg cannot report it itself); the
+        blocked read gives up on its own timeout and the reader then reconnects.
+        """
+        now = time.monotonic() if now is None else now
+        timeout = self.camera.stall_timeout_s
+        if self.state is CameraState.STREAMING and self.last_frame_at and now - self.last_frame_at > timeout:
+            self._set_state(CameraState.STALLED, f"no frame for {timeout:g} s")
+            return True
+        return False
+
+    def _set_state(self, state: CameraState, detail: str = "") -> None:
+        detail = redact_text(detail, self._secrets)
+        with self._state_lock:  # the watchdog thread sets states too; keep their order
+            if self._last_state == (state, detail):
+                return
+            self._last_state = (state, detail)
+            if state in (CameraState.RECONNECTING, CameraState.STALLED, CameraState.FAILED):
+                log.warning("camera %s: %s %s", self.camera.id, state.value, detail)
+            else:
+                log.info("camera %s: %s %s", self.camera.id, state.value, detail)
+            self.cam.status.publish(
+                CameraStatus(
+                    self.camera.id, state, time.time(), detail=detail, reconnects=self.cam.counters.reconnects
+                )
+            )
+
+    # -- the thread ---------------------------------------------------------------------------
+    def _run(self) -> None:
+        lower_current_thread(self.nice)
+        failures = 0
+        try:
+            while not self._stop.is_set():
+                self._delivered = False
+                try:
+                    ended = self._read_once()
+                    if self._stop.is_set():
+                        break
+                    if not self._delivered:
+                        raise SourceError("source ended without a frame")
+                    if not self.live and not self.camera.loop:
+                        self._set_state(CameraState.STOPPED, "end of file")
+                        return
+                    if not self.live and ended:
+                        continue  # loop: play again from the start
+                    raise SourceError("stream ended")
+                except SourceError as err:
+                    if self._stop.is_set():
+                        break
+                    failures = 0 if self._delivered else failures + 1
+                    if isinstance(err, StallError):
+                        self._set_state(CameraState.STALLED, str(err))
+                    if self.max_failures is not None and failures >= self.max_failures:
+                        self._set_state(CameraState.FAILED, f"{err} (gave up after {failures} tries)")
+                        return
+                    delay = self.backoff.next()
+                    self.delays = [*self.delays[-99:], delay]
+                    self.cam.counters.reconnects += 1
+                    self._set_state(CameraState.RECONNECTING, f"{err}; retry in {delay:.1f} s")
+                    if self._stop.wait(delay):
+                        break
+        except Exception:  # a bug must not take the daemon down: say so and mark the camera failed
+            log.exception("camera %s: reader crashed", self.camera.id)
+            self._set_state(CameraState.FAILED, "internal error in the reader (see the log)")
+            return
+        self._set_state(CameraState.STOPPED, "stopped")
+
+    def _read_once(self) -> bool:
+        """Open and read until the end (True) or ``stop()`` (False); ``SourceError`` on failure.
+
+        ``self._delivered`` tells whether this opening produced a frame.
+        """
+        stream = self._opener(self.camera, self.kind, self.work_side)
+        counters = self.cam.counters
+        anchor: tuple[float, float] | None = None  # (monotonic, media time) for pacing files
+        last_arrival = 0.0
+        bad_seen = 0
+        opened_frames = 0
+        try:
+            for image, size, media_time in stream.frames():
+                if self._stop.is_set():
+                    return False
+                if stream.bad_frames != bad_seen:
+                    counters.bad_frames += stream.bad_frames - bad_seen
+                    bad_seen = stream.bad_frames
+                now = time.monotonic()
+                if media_time is None and self.paced and stream.fps:
+                    media_time = opened_frames / stream.fps  # raw H.264 has no timestamps: pace by rate
+                opened_frames += 1
+                if self.paced and media_time is not None:
+                    if anchor is None or media_time < anchor[1]:
+                        anchor = (now, media_time)
+                    due = anchor[0] + (media_time - anchor[1])
+                    if due - now > 0 and self._stop.wait(due - now):
+                        return False
+                    elif now - due > 1.0:  # far behind (slow machine): re-anchor rather than burst
+                        anchor = (now, media_time)
+                    now = time.monotonic()
+                if not self._delivered:
+                    self._delivered = True
+                    self.backoff.reset()
+                if self.state is not CameraState.STREAMING:  # first frame, or frames again after a stall
+                    self._set_state(CameraState.STREAMING, self.display_source)
+                self.last_frame_at = now
+                width = size[0]
+                frame = Frame(
+                    image=image,
+                    index=self._index,
+                    arrival=now,
+                    timestamp=time.time(),
+                    scale=width / image.shape[1],
+                    original_size=size,
+                    source_fps=stream.fps,
+                )
+                self._index += 1
+                counters.frames_in += 1
+                before = self.mailbox.dropped
+                self.mailbox.put(frame)
+                counters.frames_dropped += self.mailbox.dropped - before
+                if last_arrival:
+                    gap = now - last_arrival
+                    if gap > 0:
+                        inst = 1.0 / gap
+                        self.cam.fps_in = inst if not self.cam.fps_in else 0.9 * self.cam.fps_in + 0.1 * inst
+                last_arrival = now
+            return True
+        finally:
+            if stream.bad_frames != bad_seen:
+                counters.bad_frames += stream.bad_frames - bad_seen
+            stream.close()

@@ -1,0 +1,321 @@
+"""``occupancy serve`` as a real process: SIGTERM, SIGKILL, bad config, credentials, absent camera."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
+
+import daemon_media as dm
+
+REPO = Path(__file__).resolve().parents[2]
+SECRET = "Hx7-very-secret"
+
+
+@pytest.fixture(scope="module")
+def media(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("serve")
+    return {
+        "clip": dm.make_clip(root / "clip.mp4", frames=30),
+        "weights": dm.make_constant_weights(root / "constant.pt"),
+    }
+
+
+class Served:
+    """``python -m service serve ...`` with its output collected; ``url`` once it serves."""
+
+    def __init__(self, args: list[str], tmp_path: Path) -> None:
+        self.log = tmp_path / "daemon.log"
+        self._log_fh = open(self.log, "w")  # noqa: SIM115 - closed in stop()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "service", "-v", "serve", *args],
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=self._log_fh,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        self.stdout: list[str] = []
+        self.url = ""
+
+    def wait_serving(self, timeout: float = 90.0) -> str:
+        assert self.proc.stdout is not None
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            line = self.proc.stdout.readline()
+            if not line:
+                break
+            self.stdout.append(line)
+            if line.startswith("serving "):
+                self.url = line.split()[1].rstrip("/")
+                return self.url
+        raise AssertionError(f"daemon did not start: {self.stdout} {self.log.read_text()[-2000:]}")
+
+    def get(self, path: str) -> httpx.Response:
+        return httpx.get(self.url + path, timeout=5.0)
+
+    def wait_count(self, camera: str, timeout: float = 30.0) -> dict[str, object]:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            r = self.get(f"/api/v1/cameras/{camera}/count")
+            if r.status_code == 200:
+                return r.json()  # type: ignore[no-any-return]
+            time.sleep(0.2)
+        raise AssertionError(f"no count for {camera}")
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(10)
+        if self.proc.stdout is not None:
+            self.stdout += self.proc.stdout.readlines()
+            self.proc.stdout.close()
+        self._log_fh.close()
+
+    def output(self) -> str:
+        return "".join(self.stdout) + self.log.read_text()
+
+
+def write_config(
+    path: Path, clip: Path, weights: Path, data_dir: Path, flush: float, extra: str = ""
+) -> Path:
+    path.write_text(
+        f"""
+cameras:
+  - id: lobby
+    source: {clip}
+    loop: true
+{extra}
+model:
+  weights: {weights}
+store:
+  flush_interval_s: {flush}
+zenoh:
+  enabled: false
+http:
+  port: 0
+data_dir: {data_dir}
+"""
+    )
+    return path
+
+
+def rows(db: Path, camera: str = "lobby") -> list[tuple[int, int]]:
+    conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        return conn.execute("SELECT ts, count FROM counts WHERE camera = ? ORDER BY ts", (camera,)).fetchall()
+    finally:
+        conn.close()
+
+
+def test_sigterm_stops_within_5s_flushes_history_and_exits_0(media: dict[str, Path], tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    config = write_config(
+        tmp_path / "d.yaml", media["clip"], media["weights"], data, flush=60
+    )  # no periodic flush
+    served = Served(["--config", str(config)], tmp_path)
+    try:
+        served.wait_serving()
+        first = served.wait_count("lobby")
+        assert first["count"] == 16
+        time.sleep(2.5)
+        stop_at = time.time()
+        served.proc.send_signal(signal.SIGTERM)
+        start = time.monotonic()
+        code = served.proc.wait(10)
+        elapsed = time.monotonic() - start
+    finally:
+        served.stop()
+    assert code == 0, served.output()[-2000:]
+    assert elapsed < 5.0
+    history = rows(data / "history.sqlite3")
+    assert len(history) >= 2 and all(count == 16 for _, count in history)
+    assert history[-1][0] >= int(stop_at) - 1  # the last second's row was flushed on the way out
+    conn = sqlite3.connect(data / "history.sqlite3")
+    assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+
+
+def test_sigkill_loses_no_acknowledged_row(media: dict[str, Path], tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    config = write_config(tmp_path / "d.yaml", media["clip"], media["weights"], data, flush=0.2)
+    served = Served(["--config", str(config)], tmp_path)
+    try:
+        served.wait_serving()
+        served.wait_count("lobby")
+        db = data / "history.sqlite3"
+        assert dm_wait(lambda: len(rows(db)) >= 3, 15)
+        seen = rows(db)  # committed: any reader sees them
+        served.proc.kill()
+        served.proc.wait(10)
+    finally:
+        served.stop()
+    conn = sqlite3.connect(db)
+    assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    conn.close()
+    after = rows(db)
+    assert set(seen) <= set(after)
+
+
+def dm_wait(predicate, timeout: float) -> bool:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.1)
+    return bool(predicate())
+
+
+def test_bad_config_exits_2_with_the_place(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("cameras:\n  - id: a\n    source: x.mp4\n    rtsp_transport: quic\n")
+    result = subprocess.run(
+        [sys.executable, "-m", "service", "serve", "--config", str(bad)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"{bad}:4:21: cameras[0].rtsp_transport:" in lines[0]
+
+
+def test_absent_camera_reconnects_others_run_and_no_credentials_leak(
+    media: dict[str, Path], tmp_path: Path
+) -> None:
+    dead = f"rtsp://admin:{SECRET}@127.0.0.1:{dm.free_port()}/stream"
+    served = Served(
+        [
+            "--source", str(media["clip"]),
+            "--source", dead,
+            "--loop",
+            "--http", "127.0.0.1:0",
+            "--data-dir", str(tmp_path / "data"),
+            "--weights", str(media["weights"]),
+        ],
+        tmp_path,
+    )  # fmt: skip
+    try:
+        served.wait_serving()
+        assert served.wait_count("cam0")["count"] == 16
+        deadline = time.monotonic() + 20
+        states: dict[str, str] = {}
+        while time.monotonic() < deadline:
+            states = {c["id"]: c["state"] for c in served.get("/api/v1/cameras").json()}
+            if states.get("cam1") == "reconnecting":
+                break
+            time.sleep(0.3)
+        assert states == {"cam0": "streaming", "cam1": "reconnecting"}
+        bodies = [
+            served.get(p).text for p in ("/api/v1/cameras", "/api/v1/health", "/api/v1/cameras/cam1/count")
+        ]
+        time.sleep(2.0)  # a few reconnect attempts in the log
+        served.proc.send_signal(signal.SIGTERM)
+        assert served.proc.wait(10) == 0
+    finally:
+        served.stop()
+    text = served.output() + "".join(bodies)
+    assert "cam1" in text and "reconnecting" in text
+    assert SECRET not in text
+    assert "rtsp://***@127.0.0.1" in text
+
+
+def test_demo_serves_its_clip_and_the_dashboard_and_stops_on_sigterm(
+    media: dict[str, Path], tmp_path: Path
+) -> None:
+    proc = subprocess.Popen(
+        [
+            sys.executable, "-m", "service", "demo",
+            "--clip", str(media["clip"]),
+            "--weights", str(media["weights"]),
+            "--http", "127.0.0.1:0",
+            "--no-zenoh",
+            "--data-dir", str(tmp_path / "data"),
+        ],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        url = ""
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and not url:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            if line.startswith("dashboard: "):
+                url = line.split()[1]
+        assert url.startswith("http://127.0.0.1:")
+        assert dm_wait(lambda: httpx.get(url + "api/v1/cameras/demo/count", timeout=5).status_code == 200, 30)
+        page = httpx.get(url, timeout=5)
+        assert page.status_code == 200 and "text/html" in page.headers["content-type"]  # the dashboard
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(10)
+        if proc.stdout is not None:
+            proc.stdout.close()
+
+
+def test_http_port_in_use_exits_2(media: dict[str, Path], tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen(1)
+        port = busy.getsockname()[1]
+        result = subprocess.run(
+            [
+                sys.executable, "-m", "service", "serve",
+                "--source", str(media["clip"]),
+                "--weights", str(media["weights"]),
+                "--http", f"127.0.0.1:{port}",
+                "--data-dir", str(tmp_path / "data"),
+            ],
+            cwd=REPO, capture_output=True, text=True, timeout=90,
+        )  # fmt: skip
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert f"127.0.0.1:{port}" in result.stderr.strip().splitlines()[-1]
+
+
+def test_sigterm_while_a_camera_hangs_in_open_still_exits_0_within_5s(
+    media: dict[str, Path], tmp_path: Path
+) -> None:
+    import socket
+
+    with socket.socket() as silent:  # accepts, never answers: the reader sits in FFmpeg's open
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(4)
+        port = silent.getsockname()[1]
+        served = Served(
+            [
+                "--source", str(media["clip"]),
+                "--source", f"rtsp://127.0.0.1:{port}/never",
+                "--loop",
+                "--http", "127.0.0.1:0",
+                "--data-dir", str(tmp_path / "data"),
+                "--weights", str(media["weights"]),
+            ],
+            tmp_path,
+        )  # fmt: skip
+        try:
+            served.wait_serving()
+            served.wait_count("cam0")
+            served.proc.send_signal(signal.SIGTERM)
+            start = time.monotonic()
+            code = served.proc.wait(10)
+            elapsed = time.monotonic() - start
+        finally:
+            served.stop()
+    assert code == 0 and elapsed < 5.0
+    assert rows(tmp_path / "data" / "history.sqlite3", "cam0")

@@ -1,0 +1,105 @@
+"""The YAML config: the example file is valid, errors name file:line:column, flags override the file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from service.cli import main
+from service.config.load import apply_overrides, load_config, parse_config
+from service.config.model import DaemonConfig
+from service.errors import UsageError
+
+REPO = Path(__file__).resolve().parents[3]
+EXAMPLE = REPO / "deploy" / "config.example.yaml"
+
+
+def test_example_file_is_valid_and_documents_every_option() -> None:
+    config = load_config(EXAMPLE)
+    assert [c.id for c in config.cameras] == ["lobby", "meeting"]
+    assert config.cameras[1].roi is not None and config.cameras[1].roi.type == "polygon"
+    text = EXAMPLE.read_text()
+
+    def fields(model: type) -> set[str]:
+        names = set(model.model_fields)  # type: ignore[attr-defined]
+        for info in model.model_fields.values():  # type: ignore[attr-defined]
+            for sub in getattr(info.annotation, "__args__", (info.annotation,)):
+                if isinstance(sub, type) and hasattr(sub, "model_fields"):
+                    names |= fields(sub)
+        return names
+
+    from service.config.model import CameraConfig, CircleRoi, PolygonRoi
+
+    every = fields(DaemonConfig) | fields(CameraConfig) | fields(CircleRoi) | fields(PolygonRoi)
+    missing = sorted(name for name in every if f"{name}:" not in text)
+    assert missing == []
+
+
+def test_empty_file_gives_defaults() -> None:
+    config = parse_config("", "empty.yaml")
+    assert config.cameras == [] and config.http.port == 8080
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (
+            "cameras:\n  - id: a\n    source: x.mp4\n    fps: -3\n",
+            "f.yaml:4:10: cameras[0].fps: Input should be greater than 0",
+        ),
+        ("cameras:\n  - id: a\n    sourc: x\n", "f.yaml:3:5: cameras[0].sourc: unknown key"),
+        ("cameras:\n  - id: a\n", "f.yaml:2:5: cameras[0].source: required key is missing"),
+        ("video:\n  bogus: 1\n", "f.yaml:2:3: video.bogus: unknown key"),
+        (
+            "cameras:\n  - id: a\n    source: y\n    roi:\n      type: circle\n      cx: 1\n      cy: 2\n      r: -5\n",
+            "f.yaml:8:10: cameras[0].roi.r: Input should be greater than 0",
+        ),
+        (
+            "model:\n  input_size: 100\n",
+            "f.yaml:2:15: model.input_size: Value error, must be a multiple of 32",
+        ),
+        ("x: [\n", "f.yaml:2:1: invalid YAML"),
+        ("- 1\n", "f.yaml:1:1: the file must be a mapping"),
+    ],
+)
+def test_errors_name_their_place(text: str, expected: str) -> None:
+    with pytest.raises(UsageError) as err:
+        parse_config(text, "f.yaml")
+    assert str(err.value).startswith(expected)
+    assert "\n" not in str(err.value)
+
+
+def test_flags_override_the_file(tmp_path: Path) -> None:
+    config = load_config(EXAMPLE)
+    out = apply_overrides(
+        config,
+        sources=["a.mp4", "rtsp://u:p@h/s"],
+        loop=True,
+        http="0.0.0.0:9000",
+        zenoh_listen=["tcp/127.0.0.1:7447"],
+        data_dir=tmp_path,
+    )
+    assert [(c.id, c.source, c.loop) for c in out.cameras] == [
+        ("cam0", "a.mp4", True),
+        ("cam1", "rtsp://u:p@h/s", True),
+    ]
+    assert (out.http.host, out.http.port) == ("0.0.0.0", 9000)
+    assert out.zenoh.listen == ["tcp/127.0.0.1:7447"] and out.zenoh.connect == config.zenoh.connect
+    assert out.data_dir == tmp_path
+    assert config.cameras[0].id == "lobby"  # the original is untouched
+    with pytest.raises(UsageError, match="HOST:PORT"):
+        apply_overrides(config, http="nonsense")
+
+
+def test_config_check_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["config", "check", str(EXAMPLE)]) == 0
+    out = capsys.readouterr().out
+    assert "2 camera(s)" in out and "secret" not in out  # the example's RTSP password is not printed
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("cameras:\n  - id: a\n    source: x\n    fps: 0\n")
+    assert main(["config", "check", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"occupancy config: error: {bad}:4:10: cameras[0].fps: Input should be greater than 0"
+    assert main(["config", "check", str(tmp_path / "absent.yaml")]) == 2
+    assert "no such file" in capsys.readouterr().err
