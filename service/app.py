@@ -26,11 +26,14 @@ from service.hub import Hub
 from service.pipeline import BatchDetector, Pipeline
 from service.sources import SourceReader, StallWatchdog, redact_url
 from service.store import HistoryStore
-from service.types import CameraInfo
+from service.systemd_notify import SystemdNotifier
+from service.types import CameraInfo, CameraState
 
 log = logging.getLogger(__name__)
 
 STOP_BUDGET_S = 4.0
+HEALTHY_COUNT_AGE_S = 60.0
+"""A streaming camera without a count for this long makes the daemon unhealthy (watchdog)."""
 """``stop()`` returns within about this many seconds (SIGTERM must end the process within 5 s)."""
 
 
@@ -262,6 +265,25 @@ class Daemon:
     def stopped(self) -> bool:
         return self._stopped.is_set()
 
+    def healthy(self, *, max_count_age_s: float = HEALTHY_COUNT_AGE_S) -> bool:
+        """True while the pipeline's threads run and every streaming camera got a count lately.
+
+        The systemd watchdog pings only while this holds, so a wedged detector gets restarted.
+        """
+        if self.pipeline is None or self.stopped:
+            return False
+        expected = 1 + len(self.pipeline.outputs)
+        if len(self.pipeline.alive_threads()) < expected:
+            return False
+        now = time.time()
+        for cam in self.hub.cameras():
+            latest = cam.counts.latest
+            if cam.state is CameraState.STREAMING and (
+                latest is None or now - latest.timestamp > max_count_age_s
+            ):
+                return False
+        return True
+
     def __enter__(self) -> Daemon:
         return self.start()
 
@@ -279,14 +301,17 @@ def run_until_signal(daemon: Daemon, *, on_started: Any = None) -> int:
         wake.set()
 
     previous = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGINT)}
+    notifier = SystemdNotifier(daemon.healthy)
     try:
         daemon.start()
+        notifier.start(status=f"serving {len(daemon.cameras)} camera(s)")
         if on_started is not None:
             on_started(daemon)
         while not wake.wait(1.0):
             pass
         log.info("signal %s: stopping", signal.Signals(received[0]).name if received else "?")
     finally:
+        notifier.stop()
         daemon.stop()
         for sig, old in previous.items():
             signal.signal(sig, old)

@@ -33,7 +33,7 @@ def media(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 class Served:
     """``python -m service serve ...`` with its output collected; ``url`` once it serves."""
 
-    def __init__(self, args: list[str], tmp_path: Path) -> None:
+    def __init__(self, args: list[str], tmp_path: Path, env: dict[str, str] | None = None) -> None:
         self.log = tmp_path / "daemon.log"
         self._log_fh = open(self.log, "w")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(
@@ -42,7 +42,7 @@ class Served:
             stdout=subprocess.PIPE,
             stderr=self._log_fh,
             text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
         )
         self.stdout: list[str] = []
         self.url = ""
@@ -319,3 +319,34 @@ def test_sigterm_while_a_camera_hangs_in_open_still_exits_0_within_5s(
             served.stop()
     assert code == 0 and elapsed < 5.0
     assert rows(tmp_path / "data" / "history.sqlite3", "cam0")
+
+
+def test_under_systemd_it_notifies_ready_and_pings_the_watchdog_while_healthy(
+    media: dict[str, Path], tmp_path: Path
+) -> None:
+    import socket
+
+    notify_path = str(tmp_path / "notify")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(notify_path)
+    sock.settimeout(90.0)
+    config = write_config(tmp_path / "c.yaml", media["clip"], media["weights"], tmp_path / "data", 0.5)
+    served = Served(
+        ["--config", str(config)], tmp_path, env={"NOTIFY_SOCKET": notify_path, "WATCHDOG_USEC": "1000000"}
+    )
+    try:
+        served.wait_serving()
+        messages = [sock.recv(512).decode()]
+        assert messages[0].startswith("READY=1"), messages
+        served.wait_count("lobby")
+        deadline = time.monotonic() + 30
+        while "WATCHDOG=1" not in messages and time.monotonic() < deadline:
+            messages.append(sock.recv(512).decode())
+        assert "WATCHDOG=1" in messages, messages
+        served.proc.send_signal(signal.SIGTERM)
+        assert served.proc.wait(10) == 0
+        while "STOPPING=1" not in messages:
+            messages.append(sock.recv(512).decode())
+    finally:
+        served.stop()
+        sock.close()
