@@ -19,6 +19,7 @@ _EXPORTS: dict[str, str] = {
     "box_area": "models.boxes",
     "normalize_angle": "models.boxes",
     "rotated_iou": "models.rotated_iou",
+    "rotated_iou_pairs": "models.rotated_iou",
     "onms": "models.onms",
     "DataError": "models.errors",
     "WeightsError": "models.errors",
@@ -26,6 +27,25 @@ _EXPORTS: dict[str, str] = {
     "Detector": "models.detector",
     "Detections": "models.detector",
     "build_model": "models.net",
+    "RotatedYolo": "models.net",
+    "decode_outputs": "models.decode",
+    "RotatedYoloLoss": "models.loss",
+    "letterbox": "models.preprocess",
+    "Letterbox": "models.preprocess",
+    "WeightsMeta": "models.weights",
+    "save_weights": "models.weights",
+    "load_weights": "models.weights",
+    "export_model": "models.export",
+    "SceneRenderer": "models.synth",
+    "render_dataset": "models.synth",
+    "evaluate": "models.eval",
+    "plot_pr": "models.eval",
+    "load_dataset": "models.data.formats",
+    "load_detections": "models.data.formats",
+    "write_detections": "models.data.formats",
+    "write_dataset": "models.data.formats",
+    "TrainConfig": "models.train",
+    "TrainingSet": "models.data.dataset",
 }
 
 __all__ = [  # noqa: RUF022 - grouped like _EXPORTS
@@ -34,6 +54,7 @@ __all__ = [  # noqa: RUF022 - grouped like _EXPORTS
     "box_area",
     "normalize_angle",
     "rotated_iou",
+    "rotated_iou_pairs",
     "onms",
     "DataError",
     "WeightsError",
@@ -41,15 +62,44 @@ __all__ = [  # noqa: RUF022 - grouped like _EXPORTS
     "Detector",
     "Detections",
     "build_model",
+    "RotatedYolo",
+    "decode_outputs",
+    "RotatedYoloLoss",
+    "letterbox",
+    "Letterbox",
+    "WeightsMeta",
+    "save_weights",
+    "load_weights",
+    "export_model",
+    "SceneRenderer",
+    "render_dataset",
+    "evaluate",
+    "plot_pr",
+    "load_dataset",
+    "load_detections",
+    "write_detections",
+    "write_dataset",
+    "TrainConfig",
+    "TrainingSet",
 ]
 
 if TYPE_CHECKING:
     from models.boxes import BOX_DIM, box_area, box_corners, normalize_angle
+    from models.data.dataset import TrainingSet
+    from models.data.formats import load_dataset, load_detections, write_dataset, write_detections
+    from models.decode import decode_outputs
     from models.detector import Detections, Detector, load_detector
     from models.errors import DataError, WeightsError
-    from models.net import build_model
+    from models.eval import evaluate, plot_pr
+    from models.export import export_model
+    from models.loss import RotatedYoloLoss
+    from models.net import RotatedYolo, build_model
     from models.onms import onms
-    from models.rotated_iou import rotated_iou
+    from models.preprocess import Letterbox, letterbox
+    from models.rotated_iou import rotated_iou, rotated_iou_pairs
+    from models.synth import SceneRenderer, render_dataset
+    from models.train import TrainConfig
+    from models.weights import WeightsMeta, load_weights, save_weights
 
 
 def __getattr__(name: str) -> Any:

@@ -52,7 +52,11 @@ def test_checker_catches_models_importing_service(tmp_path: Path) -> None:
     (tmp_path / "models").mkdir()
     (tmp_path / "models" / "bad.py").write_text("from service.hub import Hub\nimport service.types as t\n")
     found = violations(tmp_path, "models", ("service", "clients"))
-    assert found == ["models/bad.py imports service.hub", "models/bad.py imports service.hub.Hub", "models/bad.py imports service.types"]
+    assert found == [
+        "models/bad.py imports service.hub",
+        "models/bad.py imports service.hub.Hub",
+        "models/bad.py imports service.types",
+    ]
 
 
 def test_import_linter_contracts_pass() -> None:

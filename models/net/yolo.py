@@ -1,0 +1,63 @@
+"""``RotatedYolo``: backbone -> top-down FPN -> one rotated-box head per level (thesis eq. 1)."""
+
+from __future__ import annotations
+
+from torch import Tensor, nn
+
+from models.net.necks import RotatedHead
+
+
+class RotatedYolo(nn.Module):
+    """The SARM rotated-YOLO people detector.
+
+    Eval and train contract: ``forward(x)`` takes ``[B, 3, S, S]`` float32 RGB in ``[0, 1]`` (``S`` a
+    multiple of 32; letterboxed with ``models.preprocess.letterbox``) and returns the raw outputs, a
+    list of three tensors ``[B, A, S/s, S/s, 6]`` for strides ``s = 8, 16, 32`` (P1 small, P2 medium,
+    P3 large people) holding ``(tx, ty, tw, th, t_angle, t_conf)`` per anchor and cell. Decode with
+    ``models.decode.decode_outputs(raw, model.anchors, model.strides)``; train with
+    ``models.loss.RotatedYoloLoss(model.anchors, model.strides)``. The same in both modes.
+
+    Attributes:
+        anchors: ``[3, A, 2]`` buffer, anchor ``(w, h)`` in input pixels.
+        strides: ``(8, 16, 32)``.
+        variant, attention: the names it was built from (``models.net.build_model``).
+        input_size: nominal (training) input size in pixels.
+    """
+
+    anchors: Tensor
+
+    def __init__(
+        self,
+        backbone: nn.Module,
+        neck: nn.Module,
+        anchors: Tensor,
+        *,
+        variant: str,
+        attention: str,
+        input_size: int,
+        strides: tuple[int, int, int] = (8, 16, 32),
+    ) -> None:
+        super().__init__()
+        if anchors.ndim != 3 or anchors.shape[0] != 3 or anchors.shape[2] != 2:
+            raise ValueError(f"anchors must be [3, A, 2], got {list(anchors.shape)}")
+        self.backbone = backbone
+        self.neck = neck
+        n_anchors = anchors.shape[1]
+        channels: tuple[int, int, int] = neck.channels  # type: ignore[assignment]
+        self.heads = nn.ModuleList([RotatedHead(c, n_anchors) for c in channels])
+        self.register_buffer("anchors", anchors.detach().clone().float())
+        self.strides = strides
+        self.variant = variant
+        self.attention = attention
+        self.input_size = input_size
+
+    def forward(self, x: Tensor) -> list[Tensor]:
+        feats = self.neck(self.backbone(x))
+        return [head(p) for head, p in zip(self.heads, feats, strict=True)]
+
+    def num_parameters(self) -> int:
+        """Number of trainable parameters."""
+        return sum(p.numel() for p in self.parameters() if p.requires_grad)
+
+    def extra_repr(self) -> str:
+        return f"variant={self.variant!r}, attention={self.attention!r}, input_size={self.input_size}"

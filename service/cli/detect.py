@@ -1,0 +1,104 @@
+"""``occupancy detect IMAGE...``: people in still images, printed, as CEPDOF results JSON, or drawn.
+
+With ``--json`` stdout is one JSON list in the CEPDOF results format
+``[{"image_id": "<file stem>", "bbox": [cx, cy, w, h, deg], "score": s}, ...]``. ``--draw DIR`` writes
+each image with its rotated boxes and count to ``DIR/<stem>.jpg``. An unreadable image stops the run
+before anything is printed (exit 2, one line).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("images", nargs="+", metavar="IMAGE", help="image files (JPEG, PNG, ...)")
+    parser.add_argument(
+        "--weights", help="weights file (.pt or exported .onnx); default: the bundled weights"
+    )
+    parser.add_argument("--conf", type=float, help="confidence (counting) threshold; default: the weights'")
+    parser.add_argument("--nms", type=float, help="ONMS rotated-IoU threshold; default: the weights'")
+    parser.add_argument(
+        "--input-size", type=int, help="network input size, a multiple of 32; default: the weights'"
+    )
+    parser.add_argument("--backend", choices=("torch", "onnxruntime"), default=None, help="inference backend")
+    parser.add_argument(
+        "--mask-disc", action="store_true", help="black out everything outside the fisheye disc"
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON list (CEPDOF results format)")
+    parser.add_argument("--draw", metavar="DIR", help="write annotated images to DIR")
+
+
+def _draw(image: Any, boxes: Any, count: int) -> Any:
+    """A copy of the BGR ``image`` with the ``[N, 5]`` ``boxes`` and the count drawn on it."""
+    import cv2
+    import numpy as np
+    import torch
+
+    from models.boxes import box_corners
+
+    out = image.copy()
+    if len(boxes):
+        corners = box_corners(torch.from_numpy(np.asarray(boxes, dtype=np.float32))).numpy()
+        polys = [np.round(c).astype(np.int32) for c in corners]
+        thickness = max(2, round(max(image.shape[:2]) / 500))
+        cv2.polylines(out, polys, isClosed=True, color=(0, 255, 0), thickness=thickness, lineType=cv2.LINE_AA)
+        for quad in polys:  # mark the head end (the first edge, top of the upright box)
+            cv2.line(out, tuple(quad[0]), tuple(quad[1]), (0, 0, 255), thickness, cv2.LINE_AA)
+    scale = max(image.shape[:2]) / 800
+    cv2.putText(
+        out, f"{count} people", (10, int(40 * scale)), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 255, 255), 2
+    )
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    import cv2
+
+    from models.detector import load_detector
+    from models.errors import DataError
+    from service.errors import UsageError
+
+    if args.conf is not None and not 0.0 <= args.conf <= 1.0:
+        raise UsageError(f"--conf must be in [0, 1], got {args.conf}")
+    if args.input_size is not None and (args.input_size <= 0 or args.input_size % 32):
+        raise UsageError(f"--input-size must be a positive multiple of 32, got {args.input_size}")
+    backend = args.backend or ("onnxruntime" if str(args.weights or "").endswith(".onnx") else "torch")
+    detector = load_detector(
+        args.weights,
+        input_size=args.input_size,
+        backend=backend,
+        conf_threshold=args.conf,
+        nms_threshold=args.nms,
+        mask_disc=args.mask_disc,
+    )
+    draw_dir = Path(args.draw) if args.draw else None
+    if draw_dir is not None:
+        draw_dir.mkdir(parents=True, exist_ok=True)
+    results: list[dict[str, object]] = []
+    lines: list[str] = []
+    for name in args.images:
+        path = Path(name)
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() else None
+        if image is None:
+            raise DataError(str(path), "", "cannot read the image (missing, not an image, or corrupt)")
+        found = detector.detect(image)
+        for box, score in zip(found.boxes.tolist(), found.scores.tolist(), strict=True):
+            results.append(
+                {"image_id": path.stem, "bbox": [round(v, 2) for v in box], "score": round(score, 4)}
+            )
+        lines.append(f"{path}: {len(found)} people")
+        if draw_dir is not None:
+            out = draw_dir / f"{path.stem}.jpg"
+            if not cv2.imwrite(str(out), _draw(image, found.boxes, len(found))):
+                raise UsageError(f"{out}: cannot write the annotated image")
+    if args.json:
+        json.dump(results, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print("\n".join(lines))
+    return 0
