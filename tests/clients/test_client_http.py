@@ -9,7 +9,7 @@ from typing import Any
 
 import av
 import pytest
-from conftest import free_port, run_watch, wait_until
+from clients_support import free_port, run_watch, wait_until
 
 from clients.client import ClientError, CountEvent, OccupancyClient, StatusEvent
 
@@ -40,12 +40,21 @@ def test_rest_results_are_typed_and_follow_the_daemon(client: OccupancyClient, m
 
 
 def test_history_has_the_counts_that_were_published(client: OccupancyClient, module_daemon: Any) -> None:
-    seen = wait_until(lambda: client.history("cam0", step=1.0).points, 10)
-    assert seen, "no history points after 10 s"
-    history = client.history("cam0", since=time.time() - 600, until=time.time() + 1, step=1.0)
+    published: set[int] = set()
+    unsubscribe = module_daemon.hub.get("cam0").counts.subscribe(lambda snap: published.add(snap.count))
+    try:
+        since = time.time() + 1  # whole seconds that start after the subscription
+        seen = wait_until(
+            lambda: client.history("cam0", since=since, until=time.time() + 2, step=1.0).points, 15
+        )
+        assert seen, "no history points after 15 s"
+        history = client.history("cam0", since=since, until=time.time() + 1, step=1.0)
+    finally:
+        unsubscribe()
     assert history.camera == "cam0" and history.step == 1.0
     assert all(p.minimum <= p.count <= p.maximum for p in history.points)
-    assert {p.maximum for p in history.points} & {24}  # the dark half of the clip
+    # one row per second holds a count the pipeline published in that second
+    assert {p.maximum for p in history.points} <= published, (history.points, published)
 
 
 def test_errors_carry_status_and_reason(client: OccupancyClient) -> None:

@@ -16,7 +16,7 @@ from typing import Any
 import av
 import pytest
 import zenoh
-from conftest import Daemons, free_port, run_watch, wait_until
+from clients_support import Daemons, free_port, run_watch, wait_until
 
 from clients.client import ClientError, CountEvent, ZenohOccupancyClient
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import PHONE, TABLET, WALL, free_port
+from clients_support import PHONE, TABLET, WALL, free_port
 
 VIEWPORTS: dict[str, dict[str, Any]] = {"phone": PHONE, "tablet": TABLET}
 

@@ -31,8 +31,10 @@ def draw_scene(boxes: np.ndarray, size: int = SCENE_SIZE) -> np.ndarray:
     return image
 
 
-def ap50(pred_boxes: np.ndarray, scores: np.ndarray, gt_boxes: np.ndarray) -> float:
-    """VOC-style AP at rotated IoU 0.5 (all-point interpolation) for one class over one image set.
+def ap50(
+    pred_boxes: np.ndarray, scores: np.ndarray, gt_boxes: np.ndarray, iou_threshold: float = 0.5
+) -> float:
+    """VOC-style AP at rotated IoU 0.5 (or ``iou_threshold``; all-point interpolation), one image set.
 
     ``pred_boxes`` ``[N, 5]``, ``scores`` ``[N]``, ``gt_boxes`` ``[M, 5]``.
     """
@@ -43,7 +45,7 @@ def ap50(pred_boxes: np.ndarray, scores: np.ndarray, gt_boxes: np.ndarray) -> fl
     taken = np.zeros(len(gt_boxes), dtype=bool)
     tp = np.zeros(len(order))
     for i in range(len(order)):
-        candidates = np.where(~taken & (iou[i] >= 0.5))[0]
+        candidates = np.where(~taken & (iou[i] >= iou_threshold))[0]
         if len(candidates):
             taken[candidates[np.argmax(iou[i, candidates])]] = True
             tp[i] = 1
@@ -74,13 +76,17 @@ def training_scenes() -> list[tuple[np.ndarray, np.ndarray]]:
     return scenes
 
 
-def scenes_ap50(model: torch.nn.Module, scenes: list[tuple[np.ndarray, np.ndarray]]) -> float:
-    """Worst AP50 over ``scenes`` of ``model`` run through a ``Detector`` at the scenes' size."""
+def scenes_ap50(
+    model: torch.nn.Module, scenes: list[tuple[np.ndarray, np.ndarray]], iou_threshold: float = 0.5
+) -> float:
+    """Worst AP50 (AP at ``iou_threshold``) over ``scenes`` of ``model`` run through a ``Detector``."""
     from models.detector import Detector
 
     detector = Detector.from_model(model, input_size=SCENE_SIZE, conf_threshold=0.3, nms_threshold=0.3)
     results = detector.detect_batch([image for image, _ in scenes])
-    return min(ap50(r.boxes, r.scores, boxes) for r, (_, boxes) in zip(results, scenes, strict=True))
+    return min(
+        ap50(r.boxes, r.scores, boxes, iou_threshold) for r, (_, boxes) in zip(results, scenes, strict=True)
+    )
 
 
 def overfit_tiny(max_steps: int = 600, seed: int = 0) -> tuple[torch.nn.Module, list[float]]:

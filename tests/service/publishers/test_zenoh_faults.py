@@ -7,7 +7,7 @@ import threading
 import time
 
 import pytest
-from conftest import Collector, RouterProcess, free_port, open_session, wait_until
+from zenoh_support import Collector, RouterProcess, free_port, open_session, wait_until
 
 from service.config.model import ZenohConfig
 from service.hub import Hub

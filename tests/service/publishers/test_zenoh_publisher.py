@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from conftest import Collector, RouterProcess, free_port, open_session, wait_until
+from zenoh_support import Collector, RouterProcess, free_port, open_session, wait_until
 
 from service.config.model import ZenohConfig
 from service.hub import Hub
