@@ -91,12 +91,25 @@ def scenes_ap50(
 
 def overfit_tiny(max_steps: int = 600, seed: int = 0) -> tuple[torch.nn.Module, list[float]]:
     """Train ``sarm-tiny`` on ``training_scenes()`` until every scene has AP50 1.0 (checked every 25
-    steps) or ``max_steps``; returns the model in eval mode and the loss history."""
+    steps) or ``max_steps``; returns the model in eval mode and the loss history.
+
+    Runs with one torch thread: on these tiny tensors extra threads only spin, and on a busy
+    machine that spinning makes the run many times slower.
+    """
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        torch.manual_seed(seed)
+        return _train_until_ap50(max_steps)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train_until_ap50(max_steps: int) -> tuple[torch.nn.Module, list[float]]:
     from models.loss import RotatedYoloLoss
     from models.net import build_model
     from models.preprocess import letterbox, to_tensor
 
-    torch.manual_seed(seed)
     model = build_model("sarm-tiny")
     loss_fn = RotatedYoloLoss(model.anchors, model.strides)
     scenes = training_scenes()
