@@ -1,0 +1,153 @@
+"""``occupancy train`` end to end on a tiny drawn dataset: outputs, resume, bad arguments."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+import torch
+
+from models.train import TrainConfig, train
+from models.weights import load_weights
+from service.cli import main
+
+TINY = [
+    "--variant",
+    "sarm-tiny",
+    "--input-size",
+    "128",
+    "--batch",
+    "4",
+    "--warmup-steps",
+    "2",
+    "--no-pretrained",
+    "--no-progress",
+    "--seed",
+    "3",
+]
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def tiny_run(drawn_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("run") / "full"
+    code = main(
+        [
+            "train",
+            "--data",
+            str(drawn_dataset),
+            "--val",
+            str(drawn_dataset),
+            "--epochs",
+            "2",
+            "--out",
+            str(out),
+            *TINY,
+        ]
+    )
+    assert code == 0
+    return out
+
+
+def test_tiny_run_writes_checkpoint_csv_png_and_weights(tiny_run: Path) -> None:
+    for name in ("last.pt", "best.pt", "weights.pt", "metrics.csv", "steps.csv", "curves.png"):
+        assert (tiny_run / name).is_file(), name
+    assert (tiny_run / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    epochs = rows(tiny_run / "metrics.csv")
+    assert [r["epoch"] for r in epochs] == ["1", "2"]
+    assert all(0.0 <= float(r["val_ap50"]) <= 1.0 and float(r["loss"]) > 0 for r in epochs)
+    _, meta = load_weights(tiny_run / "weights.pt", expect_variant="sarm-tiny")
+    assert meta.input_size == 128
+    assert 0.0 < meta.conf_threshold < 1.0
+    assert meta.recipe["command"].startswith("occupancy train --data ")
+    assert "--variant sarm-tiny" in meta.recipe["command"]
+    assert meta.recipe["epochs_done"] == 2 and meta.recipe["train_seconds"] > 0
+    assert "val_ap50" in meta.metrics
+
+
+def test_resume_continues_exactly_like_an_uninterrupted_run(
+    tiny_run: Path, drawn_dataset: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "interrupted"
+    cfg = TrainConfig(
+        data=[str(drawn_dataset)],
+        val=str(drawn_dataset),
+        out=str(out),
+        variant="sarm-tiny",
+        input_size=128,
+        batch=4,
+        epochs=2,
+        warmup_steps=2,
+        pretrained=False,
+        seed=3,
+    )
+    train(cfg, progress=False, stop_after=1)
+    assert [r["epoch"] for r in rows(out / "metrics.csv")] == ["1"]
+    code = main(
+        [
+            "train",
+            "--data",
+            str(drawn_dataset),
+            "--val",
+            str(drawn_dataset),
+            "--epochs",
+            "2",
+            "--out",
+            str(out),
+            "--resume",
+            str(out / "last.pt"),
+            *TINY,
+        ]
+    )
+    assert code == 0
+    resumed, full = rows(out / "metrics.csv"), rows(tiny_run / "metrics.csv")
+    assert [r["epoch"] for r in resumed] == ["1", "2"]
+    for key in ("step", "loss", "xy", "conf_neg", "val_ap50"):
+        assert float(resumed[1][key]) == pytest.approx(float(full[1][key]), rel=1e-4, abs=1e-6), key
+    a = torch.load(out / "last.pt", weights_only=False)["model"]
+    b = torch.load(tiny_run / "last.pt", weights_only=False)["model"]
+    for name in a:
+        torch.testing.assert_close(a[name], b[name], rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--variant", "nope"], "--variant"),
+        (["--input-size", "100"], "--input-size"),
+        (["--lr", "0"], "--lr"),
+        (["--device", "tpu"], "--device"),
+        (["--resume", "/nonexistent/last.pt"], "--resume"),
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line(
+    drawn_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], message: str
+) -> None:
+    code = main(
+        ["train", "--data", str(drawn_dataset), "--val", str(drawn_dataset), "--out", str(tmp_path), *extra]
+    )
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1 and message in err
+
+
+def test_missing_dataset_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    missing = tmp_path / "nothing.json"
+    assert main(["train", "--data", str(missing), "--val", str(missing)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "nothing.json" in err
+
+
+def test_malformed_dataset_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text(
+        '{"images": [{"id": 1, "file_name": "a.jpg"}], "annotations": [{"image_id": 1, "bbox": [1, 2]}]}'
+    )
+    assert main(["train", "--data", str(bad), "--val", str(bad), "--out", str(tmp_path / "r"), *TINY]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "bad.json" in err and "bbox" in err
