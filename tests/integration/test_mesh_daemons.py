@@ -97,6 +97,15 @@ def test_two_daemons_through_a_router(tmp_path: Path) -> None:
         assert doc["total"] == sum(cams[c]["count"] for c in doc["fresh"]), doc
 
     complete = lambda d: d["complete"]  # noqa: E731
+
+    def complete_and_seen(doc: dict[str, Any]) -> bool:
+        """Complete, and every fresh camera's count also reached this test's own subscriber (which
+        may miss samples while it reconnects to a restarted router, as any client may)."""
+        with lock:
+            return doc["complete"] and all(
+                (c["camera"], c["frame"]) in published for c in doc["cameras"] if c["camera"] in doc["fresh"]
+            )
+
     try:
         for child in daemons.values():
             child.start(timeout=60)
@@ -123,7 +132,7 @@ def test_two_daemons_through_a_router(tmp_path: Path) -> None:
         time.sleep(1.0)
         router.start()
         restarted = time.monotonic()
-        check(totals.wait_for(complete, 20, after=restarted + 0.5))
+        check(totals.wait_for(complete_and_seen, 20, after=restarted + 0.5))
         print(f"totals complete {time.monotonic() - restarted:.2f} s after the router restart")
     finally:
         for sub in subs:
