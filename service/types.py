@@ -7,6 +7,7 @@ seconds since the Unix epoch (float, UTC) unless a name says otherwise.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Protocol
@@ -21,6 +22,27 @@ SCHEMA_VERSION = 1
 def iso_utc(timestamp: float) -> str:
     """``1700000000.25`` -> ``"2023-11-14T22:13:20.250Z"`` (ISO 8601, UTC, milliseconds)."""
     return datetime.fromtimestamp(timestamp, tz=UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def parse_time(name: str, text: str) -> float:
+    """``"1767268800"`` or ISO 8601 ``"2026-01-01T12:00:00Z"`` (no offset: UTC) -> epoch seconds.
+
+    ``ValueError`` naming ``name`` when ``text`` is neither, or is outside 1970..5138.
+    """
+    value = text.strip()
+    try:
+        seconds = float(value)
+    except ValueError:
+        try:
+            parsed = datetime.fromisoformat(value)
+        except ValueError:
+            raise ValueError(f"{name}: {text!r} is neither an ISO 8601 time nor epoch seconds") from None
+        if parsed.tzinfo is None:
+            parsed = parsed.replace(tzinfo=UTC)
+        seconds = parsed.timestamp()
+    if not math.isfinite(seconds) or not 0 <= seconds < 1e11:
+        raise ValueError(f"{name}: {text!r} is out of range")
+    return seconds
 
 
 class CameraState(enum.StrEnum):

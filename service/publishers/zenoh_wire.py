@@ -26,8 +26,8 @@ import math
 import struct
 import time
 from dataclasses import dataclass
-from datetime import UTC, datetime
 
+from service import types
 from service.types import SCHEMA_VERSION, CameraId, HistoryPoint, VideoSample, iso_utc
 
 VIDEO_ATTACHMENT = struct.Struct("<BBqQd")
@@ -82,20 +82,10 @@ class HistoryRequest:
 
 def parse_time(name: str, text: str) -> float:
     """``"1767268800"`` or ``"2026-01-01T12:00:00Z"`` -> epoch seconds; :class:`BadQuery` otherwise."""
-    value = text.strip()
     try:
-        seconds = float(value)
-    except ValueError:
-        try:
-            parsed = datetime.fromisoformat(value)
-        except ValueError:
-            raise BadQuery(f"{name}: {text!r} is neither an ISO 8601 time nor epoch seconds") from None
-        if parsed.tzinfo is None:
-            parsed = parsed.replace(tzinfo=UTC)
-        seconds = parsed.timestamp()
-    if not math.isfinite(seconds) or not 0 <= seconds < 1e11:
-        raise BadQuery(f"{name}: {text!r} is out of range")
-    return seconds
+        return types.parse_time(name, text)
+    except ValueError as err:
+        raise BadQuery(str(err)) from None
 
 
 def parse_history_request(params: dict[str, str], *, now: float | None = None) -> HistoryRequest:

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import math
 import time
-from datetime import UTC, datetime
 from typing import Annotated
 
 from fastapi import APIRouter, Query
 from starlette.concurrency import run_in_threadpool
 
+from service import types
 from service.api.deps import Camera, Context
 from service.api.errors import ApiError
 from service.api.schemas import HistoryDoc, HistoryPointDoc, error_responses
@@ -23,23 +22,11 @@ MAX_LIMIT = 10_000
 
 
 def parse_time(name: str, text: str) -> float:
-    """ISO 8601 (``2026-01-01T12:00:00Z``, offsets allowed, no offset means UTC) or epoch seconds."""
-    value = text.strip()
+    """ISO 8601 (offsets allowed, no offset means UTC) or epoch seconds; 422 ``invalid_time`` else."""
     try:
-        seconds = float(value)
-    except ValueError:
-        try:
-            parsed = datetime.fromisoformat(value)
-        except ValueError:
-            raise ApiError(
-                422, "invalid_time", f"{name}: {text!r} is neither an ISO 8601 time nor epoch seconds"
-            ) from None
-        if parsed.tzinfo is None:
-            parsed = parsed.replace(tzinfo=UTC)
-        seconds = parsed.timestamp()
-    if not math.isfinite(seconds) or not 0 <= seconds < 1e11:
-        raise ApiError(422, "invalid_time", f"{name}: {text!r} is out of range")
-    return seconds
+        return types.parse_time(name, text)
+    except ValueError as err:
+        raise ApiError(422, "invalid_time", str(err)) from None
 
 
 @router.get(
