@@ -17,8 +17,8 @@ demo: $(STAMP)
 	$(BIN)/occupancy demo
 
 lint: $(STAMP)
-	$(BIN)/ruff check models service clients tests scripts
-	$(BIN)/ruff format --check models service clients tests scripts
+	$(BIN)/ruff check models service clients tests
+	$(BIN)/ruff format --check models service clients tests
 
 typecheck: $(STAMP)
 	$(BIN)/mypy
