@@ -24,7 +24,7 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from datetime import datetime
 from types import TracebackType
-from typing import Any, Self
+from typing import Any, Self, TypeVar
 
 import zenoh
 
@@ -44,6 +44,8 @@ VIDEO_ATTACHMENT = struct.Struct("<BBqQd")
 VIDEO_ATTACHMENT_VERSION = 1
 FLAG_KEYFRAME = 0x01
 
+E = TypeVar("E")
+
 
 def parse_video_attachment(camera: str, data: bytes, attachment: bytes) -> VideoSample:
     """An access unit and its attachment -> :class:`VideoSample`; ``ValueError`` when malformed."""
@@ -60,11 +62,75 @@ def _camera_of(key: str, prefix: str) -> str:
     return rest.split("/", 1)[0]
 
 
-class Subscription:
-    """A declared subscriber; ``close()`` undeclares it."""
+class _Pump:
+    """One Python thread that drains every subscription's zenoh ring channel and delivers its samples.
 
-    def __init__(self, subscriber: Any) -> None:
+    zenoh-python can run a Python callback on one of zenoh's own threads, but a process that then
+    exits with a subscription still declared hangs (measured: 10 of 10 exits under a stream of
+    counts), and a blocking ``recv()`` on a Python thread aborts the interpreter at exit. Polling with
+    ``try_recv`` from a daemon thread of ours does neither: every 5 ms while samples flow, backing off
+    to 50 ms when idle. Deliveries run on this thread, one subscription at a time; after
+    ``remove`` returns, that subscription gets no more.
+    """
+
+    ACTIVE_S, IDLE_S = 0.005, 0.05
+
+    def __init__(self) -> None:
+        self._lock = threading.RLock()
+        self._subs: dict[int, tuple[Any, Callable[[zenoh.Sample], None]]] = {}
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def add(self, subscriber: Any, deliver: Callable[[zenoh.Sample], None]) -> None:
+        with self._lock:
+            self._subs[id(subscriber)] = (subscriber, deliver)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="zenoh-client-pump", daemon=True)
+                self._thread.start()
+
+    def remove(self, subscriber: Any) -> None:
+        with self._lock:
+            self._subs.pop(id(subscriber), None)
+
+    def stop(self) -> None:
+        self._stop.set()
+        thread = self._thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=2.0)
+
+    def _drain(self) -> bool:
+        busy = False
+        for key in list(self._subs):
+            with self._lock:
+                entry = self._subs.get(key)
+                if entry is None:
+                    continue
+                subscriber, deliver = entry
+                for _ in range(1024):  # bounded, so one busy key cannot starve the others
+                    try:
+                        sample = subscriber.try_recv()
+                    except Exception:  # undeclared or its session closed
+                        self._subs.pop(key, None)
+                        break
+                    if sample is None:
+                        break
+                    busy = True
+                    deliver(sample)
+        return busy
+
+    def _run(self) -> None:
+        wait = self.ACTIVE_S
+        while not self._stop.wait(wait):
+            wait = self.ACTIVE_S if self._drain() else min(wait * 2, self.IDLE_S)
+
+
+class Subscription:
+    """A declared subscriber whose samples the client's pump delivers; ``close()`` undeclares it."""
+
+    def __init__(self, subscriber: Any, pump: _Pump, deliver: Callable[[zenoh.Sample], None]) -> None:
         self._subscriber = subscriber
+        self._pump = pump
+        pump.add(subscriber, deliver)
 
     def __enter__(self) -> Self:
         return self
@@ -73,6 +139,7 @@ class Subscription:
         self.close()
 
     def close(self) -> None:
+        self._pump.remove(self._subscriber)
         with contextlib.suppress(Exception):  # the session is already closed
             self._subscriber.undeclare()
 
@@ -86,7 +153,14 @@ class VideoSubscription(Subscription):
     """
 
     def __init__(
-        self, session: zenoh.Session, key: str, camera: str, *, maxsize: int, idle_timeout: float | None
+        self,
+        session: zenoh.Session,
+        pump: _Pump,
+        key: str,
+        camera: str,
+        *,
+        maxsize: int,
+        idle_timeout: float | None,
     ):
         self._queue: queue.Queue[VideoSample | None] = queue.Queue(maxsize)
         self._camera = camera
@@ -94,7 +168,8 @@ class VideoSubscription(Subscription):
         self._lock = threading.Lock()
         self.dropped = 0
         self.malformed = 0
-        super().__init__(session.declare_subscriber(key, self._on_sample))
+        subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(maxsize))
+        super().__init__(subscriber, pump, self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         attachment = sample.attachment
@@ -168,6 +243,7 @@ class ZenohOccupancyClient:
         if connect:
             conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(scouting)))
+        self._pump = _Pump()
         try:
             self.session = zenoh.open(conf)
         except Exception as err:
@@ -185,6 +261,7 @@ class ZenohOccupancyClient:
         self.close()
 
     def close(self) -> None:
+        self._pump.stop()
         with contextlib.suppress(Exception):
             self.session.close()
 
@@ -240,35 +317,44 @@ class ZenohOccupancyClient:
 
     # -- subscriptions ------------------------------------------------------------------------
     def subscribe_counts(self, callback: Callable[[CountEvent], None], camera: str = "*") -> Subscription:
-        """Call ``callback`` (on a Zenoh thread: return quickly) with each count of ``camera`` (or all)."""
+        """Call ``callback`` with each count of ``camera`` (or all).
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                event = parse_count_event(json.loads(sample.payload.to_string()))
-            except (ValueError, KeyError, TypeError):
-                return
-            callback(event)
+        Callbacks run on the client's one delivery thread (not zenoh's), in arrival order per
+        subscription; return quickly. If they fall 256 samples behind, the oldest are dropped.
+        """
 
-        return Subscription(self.session.declare_subscriber(self.key(camera, "count"), on_sample))
+        return self._subscribe_json(self.key(camera, "count"), parse_count_event, callback)
 
     def subscribe_status(self, callback: Callable[[StatusEvent], None], camera: str = "*") -> Subscription:
-        """Call ``callback`` with each camera state change of ``camera`` (or all)."""
+        """Call ``callback`` with each camera state change of ``camera`` (or all); as subscribe_counts."""
+        return self._subscribe_json(self.key(camera, "status"), parse_status_event, callback)
 
-        def on_sample(sample: zenoh.Sample) -> None:
+    def _subscribe_json(
+        self, key: str, parse: Callable[[Any], E], callback: Callable[[E], None]
+    ) -> Subscription:
+        """Deliver ``parse(JSON payload)`` of each sample on ``key`` to ``callback``; skip malformed ones."""
+
+        def deliver(sample: zenoh.Sample) -> None:
             try:
-                event = parse_status_event(json.loads(sample.payload.to_string()))
+                event = parse(json.loads(sample.payload.to_string()))
             except (ValueError, KeyError, TypeError):
                 return
             callback(event)
 
-        return Subscription(self.session.declare_subscriber(self.key(camera, "status"), on_sample))
+        subscriber = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(256))
+        return Subscription(subscriber, self._pump, deliver)
 
     def video_samples(
         self, camera: str, *, maxsize: int = 256, idle_timeout: float | None = None
     ) -> VideoSubscription:
         """Subscribe to ``{prefix}/{camera}/video``; iterate the result for :class:`VideoSample`."""
         return VideoSubscription(
-            self.session, self.key(camera, "video"), camera, maxsize=maxsize, idle_timeout=idle_timeout
+            self.session,
+            self._pump,
+            self.key(camera, "video"),
+            camera,
+            maxsize=maxsize,
+            idle_timeout=idle_timeout,
         )
 
     def camera_of(self, key: str) -> str:

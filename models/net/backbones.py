@@ -37,6 +37,10 @@ class DarknetBackbone(nn.Module):
         self.stages = nn.ModuleList(stages)
         self.channels = (width * 8, width * 16, width * 32)
 
+    def blocks(self) -> list[nn.Module]:
+        """The backbone's blocks in input-to-output order (the stem, then the five stages)."""
+        return [self.stem, *self.stages]
+
     def forward(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         x = self.stem(x)
         x = self.stages[1](self.stages[0](x))
@@ -108,6 +112,10 @@ class MobileNetV2Backbone(nn.Module):
                 c_in = c
         self.features = nn.Sequential(*layers)
         self.channels = (32, 96, 320)
+
+    def blocks(self) -> list[nn.Module]:
+        """The backbone's blocks in input-to-output order (``features[0]`` is the stride-2 stem)."""
+        return list(self.features)
 
     def forward(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         taps: list[Tensor] = []

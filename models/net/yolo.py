@@ -50,6 +50,33 @@ class RotatedYolo(nn.Module):
         self.variant = variant
         self.attention = attention
         self.input_size = input_size
+        self.frozen_blocks = 0
+
+    def freeze_leading_blocks(self, n: int) -> None:
+        """Keep the backbone's first ``n`` blocks fixed while training (Detectron's "freeze at").
+
+        Their parameters stop taking gradients and their batch norms stay in eval mode (running
+        statistics, not the batch's), so no backward pass runs through the high-resolution stem: on a
+        CPU this halves a MobileNetV2 training step when ``n`` covers strides 2 and 4 (``n = 4``).
+        ``n = 0`` trains everything.
+
+        Raises:
+            ValueError: ``n`` is negative or more than the backbone has.
+        """
+        blocks = self.backbone.blocks()  # type: ignore[operator]
+        if not 0 <= n <= len(blocks):
+            raise ValueError(f"can freeze 0..{len(blocks)} backbone blocks, not {n}")
+        for i, block in enumerate(blocks):
+            for p in block.parameters():
+                p.requires_grad_(i >= n)
+        self.frozen_blocks = n
+        self.train(self.training)
+
+    def train(self, mode: bool = True) -> RotatedYolo:
+        super().train(mode)
+        for block in self.backbone.blocks()[: self.frozen_blocks]:  # type: ignore[operator]
+            block.eval()
+        return self
 
     def forward(self, x: Tensor) -> list[Tensor]:
         feats = self.neck(self.backbone(x))

@@ -64,6 +64,12 @@ class TrainConfig:
     warmup_steps: int = 200
     lr_floor: float = 0.05
     pretrained: bool = True
+    init: str | None = None
+    """Start from this weights file's parameters (fine-tuning; same variant and attention)."""
+    freeze_blocks: int = 0
+    """Backbone blocks kept fixed from the input side (``RotatedYolo.freeze_leading_blocks``)."""
+    channels_last: bool = True
+    """NHWC tensors in training (about 1.4x faster steps for MobileNetV2 on a CPU)."""
     ema: float = 0.999
     """Decay of the weights' moving average (0 disables it)."""
     augment: bool = True
@@ -118,6 +124,33 @@ class ModelEma:
                 own[name].mul_(d).add_(value.detach(), alpha=1.0 - d)
             else:
                 own[name].copy_(value)
+
+
+def _load_init(model: nn.Module, cfg: TrainConfig) -> None:
+    """Copy the parameters of the weights file ``cfg.init`` into ``model``, keeping its own anchors.
+
+    Anchors are in input pixels and follow ``cfg.input_size``; the regressions are relative to them,
+    so weights trained at one input size fine-tune at another.
+
+    Raises:
+        DataError: unreadable weights, or weights of another variant or attention.
+    """
+    from models.errors import WeightsError
+    from models.weights import load_weights
+
+    assert cfg.init is not None
+    try:
+        state, meta = load_weights(cfg.init, expect_variant=cfg.variant)
+    except WeightsError as err:
+        raise DataError(cfg.init, "", str(err)) from None
+    if meta.attention != cfg.attention:
+        raise DataError(cfg.init, "attention", f"weights use {meta.attention!r}, this run {cfg.attention!r}")
+    state.pop("anchors", None)
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    if [k for k in missing if k != "anchors"] or unexpected:
+        raise DataError(
+            cfg.init, "", f"state does not fit {cfg.variant}: missing {missing}, extra {unexpected}"
+        )
 
 
 def seed_everything(seed: int) -> None:
@@ -187,7 +220,15 @@ def train(
         pretrained_backbone=cfg.pretrained,
         anchors=anchors_for(cfg.input_size),
         input_size=cfg.input_size,
-    ).to(device)
+    )
+    if cfg.init is not None:
+        _load_init(model, cfg)
+    try:
+        model.freeze_leading_blocks(cfg.freeze_blocks)
+    except ValueError as err:
+        raise DataError("--freeze-blocks", "", str(err)) from None
+    memory_format = torch.channels_last if cfg.channels_last else torch.contiguous_format
+    model = model.to(device).to(memory_format=memory_format)  # type: ignore[call-overload]
     criterion = RotatedYoloLoss(model.anchors, model.strides).to(device)
     optimizer = make_optimizer(model, cfg)
     steps_per_epoch = len(train_set) // cfg.batch
@@ -242,7 +283,7 @@ def train(
             loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress, leave=False, mininterval=2.0
         )
         for images, targets in bar:
-            images = images.to(device, non_blocking=True)
+            images = images.to(device, non_blocking=True).contiguous(memory_format=memory_format)
             targets = [t.to(device) for t in targets]
             raw = model(images)
             loss, parts = criterion(raw, targets)

@@ -18,12 +18,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from service.config.load import describe_error
+from service.config.load import parse_yaml_model, read_config_text
 from service.config.model import CAMERA_ID, ZenohConfig
-from service.errors import UsageError
 
 
 class Section(BaseModel):
@@ -132,25 +130,6 @@ class AggregateConfig(Section):
 
 def load_aggregate_config(path: str | Path) -> AggregateConfig:
     """Read and validate ``path``; ``UsageError`` with ``file:line:col: key: problem`` on the first error."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UsageError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise UsageError(f"{path}: cannot read: {err}") from None
-    try:
-        data = yaml.safe_load(text)
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.MarkedYAMLError as err:
-        mark = err.problem_mark or err.context_mark
-        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark else str(path)
-        raise UsageError(f"{where}: invalid YAML: {err.problem or err}") from None
-    except yaml.YAMLError as err:
-        raise UsageError(f"{path}: invalid YAML: {err}") from None
-    if not isinstance(data, dict):
-        raise UsageError(f"{path}:1:1: the file must be a mapping with at least 'groups'")
-    try:
-        return AggregateConfig.model_validate(data)
-    except ValidationError as err:
-        raise UsageError(describe_error(err, root, str(path))) from None
+    return parse_yaml_model(
+        read_config_text(path), str(path), AggregateConfig, shape="a mapping with at least 'groups'"
+    )

@@ -52,6 +52,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=True,
         help="ImageNet-initialised backbone where the variant has one (default on)",
     )
+    parser.add_argument(
+        "--init",
+        default=None,
+        metavar="WEIGHTS",
+        help="fine-tune: start from this weights file (same variant and attention; any input size)",
+    )
+    parser.add_argument(
+        "--freeze-blocks",
+        type=int,
+        default=0,
+        metavar="N",
+        help="keep the backbone's first N blocks fixed (4 covers MobileNetV2's strides 2 and 4; "
+        "default 0: train all)",
+    )
+    parser.add_argument(
+        "--channels-last",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="NHWC tensors while training (faster on CPUs; default on)",
+    )
     parser.add_argument("--augment", action=argparse.BooleanOptionalAction, default=True)
     parser.add_argument("--low-light", type=float, default=0.25, help="probability of low-light simulation")
     parser.add_argument("--nms-iou", type=float, default=0.45, help="ONMS rotated-IoU threshold")
@@ -109,6 +129,10 @@ def _check(args: argparse.Namespace) -> None:
     for path in [*args.data, args.val]:
         if not Path(path).exists():
             raise UsageError(f"{path}: no such dataset file or folder")
+    if args.freeze_blocks < 0:
+        raise UsageError(f"--freeze-blocks: must not be negative, got {args.freeze_blocks}")
+    if args.init is not None and not Path(args.init).is_file():
+        raise UsageError(f"--init: {args.init}: no such weights file")
     if args.resume is not None and not Path(args.resume).is_file():
         raise UsageError(f"--resume: {args.resume}: no such checkpoint file")
     if args.device.startswith("cuda"):
@@ -137,6 +161,8 @@ def command_line(args: argparse.Namespace) -> str:
         "weight_decay",
         "warmup_steps",
         "ema",
+        "init",
+        "freeze_blocks",
         "low_light",
         "nms_iou",
         "out",
@@ -151,6 +177,7 @@ def command_line(args: argparse.Namespace) -> str:
             words += [f"--{flag.replace('_', '-')}", str(value)]
     words.append("--pretrained" if args.pretrained else "--no-pretrained")
     words.append("--augment" if args.augment else "--no-augment")
+    words.append("--channels-last" if args.channels_last else "--no-channels-last")
     return shlex.join(words)
 
 
@@ -174,6 +201,9 @@ def run(args: argparse.Namespace) -> int:
         warmup_steps=args.warmup_steps,
         lr_floor=args.lr_floor,
         pretrained=args.pretrained,
+        init=args.init,
+        freeze_blocks=args.freeze_blocks,
+        channels_last=args.channels_last,
         ema=args.ema,
         augment=args.augment,
         low_light=args.low_light,

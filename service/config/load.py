@@ -8,29 +8,34 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import yaml
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from service.config.model import CameraConfig, DaemonConfig
 from service.errors import UsageError
 
+M = TypeVar("M", bound=BaseModel)
 
-def load_config(path: str | Path) -> DaemonConfig:
-    """Read and validate ``path``; ``UsageError`` with file:line:column on the first problem."""
+
+def read_config_text(path: str | Path) -> str:
+    """The text of the configuration file ``path``; ``UsageError`` naming it when it cannot be read."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise UsageError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as err:
         raise UsageError(f"{path}: cannot read: {err}") from None
-    return parse_config(text, str(path))
 
 
-def parse_config(text: str, source: str = "<config>") -> DaemonConfig:
-    """Validate YAML ``text``; ``source`` names it in error messages."""
+def parse_yaml_model(text: str, source: str, model: type[M], *, shape: str, empty_ok: bool = False) -> M:
+    """Validate YAML ``text`` as ``model``; errors are ``UsageError`` with ``source:line:col``.
+
+    ``shape`` ends the message for a file that is not a mapping ("the file must be ..."); an empty
+    file means all defaults when ``empty_ok``.
+    """
     try:
         data = yaml.safe_load(text)
         root = yaml.compose(text, Loader=yaml.SafeLoader)
@@ -40,14 +45,26 @@ def parse_config(text: str, source: str = "<config>") -> DaemonConfig:
         raise UsageError(f"{where}: invalid YAML: {err.problem or err}") from None
     except yaml.YAMLError as err:
         raise UsageError(f"{source}: invalid YAML: {err}") from None
-    if data is None:
+    if data is None and empty_ok:
         data = {}
     if not isinstance(data, dict):
-        raise UsageError(f"{source}:1:1: the file must be a mapping of sections (cameras, model, ...)")
+        raise UsageError(f"{source}:1:1: the file must be {shape}")
     try:
-        return DaemonConfig.model_validate(data)
+        return model.model_validate(data)
     except ValidationError as err:
         raise UsageError(describe_error(err, root, source)) from None
+
+
+def load_config(path: str | Path) -> DaemonConfig:
+    """Read and validate ``path``; ``UsageError`` with file:line:column on the first problem."""
+    return parse_config(read_config_text(path), str(path))
+
+
+def parse_config(text: str, source: str = "<config>") -> DaemonConfig:
+    """Validate YAML ``text``; ``source`` names it in error messages."""
+    return parse_yaml_model(
+        text, source, DaemonConfig, shape="a mapping of sections (cameras, model, ...)", empty_ok=True
+    )
 
 
 def describe_error(err: ValidationError, root: yaml.Node | None, source: str) -> str:

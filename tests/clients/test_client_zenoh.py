@@ -7,6 +7,8 @@ the daemon and the client both connect to it as Zenoh clients.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -89,6 +91,32 @@ def test_subscribed_counts_arrive_and_change(zc: ZenohOccupancyClient) -> None:
     with zc.subscribe_counts(on_count):
         assert changed.wait(15), f"counts did not change: {[e.count for e in seen]}"
     assert all(e.camera == "cam0" for e in seen)
+
+
+EXIT_WITHOUT_CLOSE = """
+import sys, threading
+from clients.client import ZenohOccupancyClient
+zc = ZenohOccupancyClient(connect=[sys.argv[1]])
+got = threading.Event()
+counts = []
+zc.subscribe_counts(lambda e: (counts.append(e), len(counts) >= 3 and got.set()))
+video = zc.video_samples("cam0")
+print("got" if got.wait(20) else "nothing", flush=True)
+"""
+
+
+def test_a_program_that_exits_without_closing_its_subscriptions_exits(router: str, zenoh_daemon: Any) -> None:
+    # with Python callbacks on zenoh's threads, such a process hung at exit every time
+    for _ in range(3):
+        done = subprocess.run(
+            [sys.executable, "-c", EXIT_WITHOUT_CLOSE, router],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=Path(__file__).parents[2],
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert done.stdout.strip() == "got"
 
 
 def test_video_samples_are_annexb_with_pts_and_mux_into_mp4(zc: ZenohOccupancyClient, tmp_path: Path) -> None:

@@ -115,6 +115,53 @@ def test_resume_continues_exactly_like_an_uninterrupted_run(
         torch.testing.assert_close(a[name], b[name], rtol=1e-4, atol=1e-5)
 
 
+def test_init_fine_tunes_from_weights_with_the_frozen_blocks_fixed(
+    tiny_run: Path, drawn_dataset: Path, tmp_path: Path
+) -> None:
+    init = tiny_run / "weights.pt"
+    out = tmp_path / "fine"
+    args = ["train", "--data", str(drawn_dataset), "--val", str(drawn_dataset), "--epochs", "1"]
+    code = main(
+        [*args, "--out", str(out), "--init", str(init), "--freeze-blocks", "2", "--lr", "0.02", *TINY]
+    )
+    assert code == 0
+    before, _ = load_weights(init)
+    after, meta = load_weights(out / "weights.pt")
+    assert "--init" in meta.recipe["command"] and "--freeze-blocks 2" in meta.recipe["command"]
+    frozen = [k for k in before if k.startswith(("backbone.stem.", "backbone.stages.0."))]
+    trained = [k for k in before if k.startswith("heads.")]
+    assert frozen and trained
+    for name in frozen:  # weights and batch-norm statistics alike
+        torch.testing.assert_close(after[name], before[name], rtol=2e-3, atol=2e-3)
+    moved = max(float((after[k] - before[k]).abs().max()) for k in trained if after[k].is_floating_point())
+    assert moved > 1e-2
+
+
+def test_freezing_keeps_batch_norm_in_eval_mode_and_checks_the_count() -> None:
+    from models.net import build_model
+
+    model = build_model("sarm-tiny")
+    n_blocks = len(model.backbone.blocks())  # type: ignore[operator]
+    with pytest.raises(ValueError, match="freeze"):
+        model.freeze_leading_blocks(n_blocks + 1)
+    model.freeze_leading_blocks(2)
+    model.train()
+    stem, first, second = model.backbone.blocks()[:3]  # type: ignore[operator]
+    assert not stem.training and not first.training and second.training
+    assert not any(p.requires_grad for p in [*stem.parameters(), *first.parameters()])
+    assert all(p.requires_grad for p in second.parameters())
+
+
+def test_init_with_other_attention_exits_2(
+    tiny_run: Path, drawn_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    init = str(tiny_run / "weights.pt")
+    args = ["train", "--data", str(drawn_dataset), "--val", str(drawn_dataset), "--out", str(tmp_path)]
+    assert main([*args, *TINY, "--init", init, "--attention", "cbam"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "weights.pt" in err and "attention" in err
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
@@ -123,6 +170,8 @@ def test_resume_continues_exactly_like_an_uninterrupted_run(
         (["--lr", "0"], "--lr"),
         (["--device", "tpu"], "--device"),
         (["--resume", "/nonexistent/last.pt"], "--resume"),
+        (["--init", "/nonexistent/weights.pt"], "--init"),
+        (["--freeze-blocks", "-1"], "--freeze-blocks"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(
