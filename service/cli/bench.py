@@ -14,6 +14,7 @@ TARGETS: dict[str, tuple[str, str]] = {
     "geometry": ("service.bench.geometry", "rotated IoU and ONMS against a shapely loop"),
     "detector": ("service.bench.detector", "whole detect() latency against a RAPiD-size reference"),
     "synth": ("service.bench.synth", "synthetic renderer frames per second"),
+    "train": ("service.bench.train", "training step time: channels-last and frozen stem against NCHW"),
     "pipeline": ("service.bench.pipeline", "daemon pipeline rates and latency"),
     "api": ("service.bench.api", "pipeline rates with many HTTP/WebSocket clients"),
 }

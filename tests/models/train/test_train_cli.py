@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import pytest
@@ -200,3 +201,15 @@ def test_malformed_dataset_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture
     assert main(["train", "--data", str(bad), "--val", str(bad), "--out", str(tmp_path / "r"), *TINY]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "bad.json" in err and "bbox" in err
+
+
+def test_train_bench_times_three_settings_and_checks_its_arguments(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    args = ["bench", "train", "--variant", "sarm-tiny", "--input-size", "64", "--batch", "2", "--steps", "1"]
+    assert main([*args, "--freeze", "2", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert len(result["seconds_per_step"]) == 3 and all(s > 0 for s in result["seconds_per_step"].values())
+    assert next(iter(result["speedup"].values())) == 1.0
+    assert main([*args, "--freeze", "99"]) == 2
+    assert "--freeze" in capsys.readouterr().err
