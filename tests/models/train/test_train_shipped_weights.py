@@ -9,8 +9,8 @@ from models.detector import DEFAULT_WEIGHTS, load_detector
 from models.eval import evaluate
 from models.synth import SceneConfig, SceneRenderer
 
-AP50_BAR = 0.1
-"""The shipped model measured AP50 0.32 on 200 held-out rendered frames and 0.19 on exactly these
+AP50_BAR = 0.25
+"""The shipped model measured AP50 0.73 on 200 held-out rendered frames and 0.43 on exactly these
 four frames (models/weights/README.md); the bar leaves a margin for platform differences."""
 
 
@@ -22,7 +22,7 @@ def test_default_weights_are_small_and_carry_their_recipe() -> None:
     assert meta.input_size % 32 == 0
     assert 0.0 < meta.conf_threshold < 1.0
     assert meta.recipe["command"].startswith("occupancy train ")
-    assert meta.metrics["test_ap50"] > 0.25
+    assert meta.metrics["test_ap50"] > 0.6
 
 
 def test_default_weights_detect_people_on_a_fresh_rendered_frame() -> None:
@@ -42,4 +42,4 @@ def test_default_weights_detect_people_on_a_fresh_rendered_frame() -> None:
     result = evaluate(Dataset(images, annotations), detections, conf=detector.conf_threshold)
     assert result.gt > 10
     assert result.ap50 is not None and result.ap50 > AP50_BAR
-    assert result.count_mae is not None and result.count_mae < 8.0  # measured 5.25
+    assert result.count_mae is not None and result.count_mae < 7.0  # measured 4.25
