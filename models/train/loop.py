@@ -147,7 +147,7 @@ def _load_init(model: nn.Module, cfg: TrainConfig) -> None:
         raise DataError(cfg.init, "attention", f"weights use {meta.attention!r}, this run {cfg.attention!r}")
     state.pop("anchors", None)
     missing, unexpected = model.load_state_dict(state, strict=False)
-    if [k for k in missing if k != "anchors"] or unexpected:
+    if missing != ["anchors"] or unexpected:
         raise DataError(
             cfg.init, "", f"state does not fit {cfg.variant}: missing {missing}, extra {unexpected}"
         )
@@ -217,7 +217,7 @@ def train(
     model = build_model(
         cfg.variant,
         attention=cfg.attention,
-        pretrained_backbone=cfg.pretrained,
+        pretrained_backbone=cfg.pretrained and cfg.init is None,  # --init overwrites it all
         anchors=anchors_for(cfg.input_size),
         input_size=cfg.input_size,
     )

@@ -34,6 +34,8 @@ def _batch(size: int, batch: int, seed: int = 0) -> tuple[Any, list[Any]]:
 
     import torch
 
+    from models.boxes import radial_angle
+
     g = torch.Generator().manual_seed(seed)
     images = torch.rand(batch, 3, size, size, generator=g)
     targets = []
@@ -42,8 +44,7 @@ def _batch(size: int, batch: int, seed: int = 0) -> tuple[Any, list[Any]]:
         phi = 2 * math.pi * torch.rand(6, generator=g)
         cx, cy = size / 2 + r * torch.cos(phi), size / 2 + r * torch.sin(phi)
         w, h = size * 0.05 * torch.ones(6), size * 0.12 * torch.ones(6)
-        angle = torch.rad2deg(torch.atan2(-(cx - size / 2), cy - size / 2))
-        targets.append(torch.stack([cx, cy, w, h, (angle + 90) % 180 - 90], 1))
+        targets.append(torch.stack([cx, cy, w, h, radial_angle(cx, cy, size / 2, size / 2)], 1))
     return images, targets
 
 
