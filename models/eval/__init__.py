@@ -1,8 +1,9 @@
 """Evaluation: the CEPDOF protocol (COCO AP with exact rotated IoU), precision/recall/F1 at a
-confidence threshold, counting errors, and precision-recall plots."""
+confidence threshold, counting errors, and precision-recall plots, and where a detector fails (``breakdown``)."""
 
 from __future__ import annotations
 
+from models.eval.breakdown import Breakdown, breakdown, format_breakdown, load_image_conditions
 from models.eval.evaluate import DEFAULT_CONF, EvalResult, ImageEval, evaluate
 from models.eval.plot import plot_pr
 from models.eval.protocol import IOU_THRESHOLDS, MAX_DETS, RECALL_THRESHOLDS
@@ -13,10 +14,14 @@ __all__ = [
     "IOU_THRESHOLDS",
     "MAX_DETS",
     "RECALL_THRESHOLDS",
+    "Breakdown",
     "EvalResult",
     "ImageEval",
+    "breakdown",
     "evaluate",
+    "format_breakdown",
     "format_per_image",
     "format_summary",
+    "load_image_conditions",
     "plot_pr",
 ]

@@ -38,13 +38,15 @@ class ImageMatch:
 
     ``scores`` ``[D]`` are the kept detections' scores, highest first; ``dt_matched``/``dt_ignored``
     ``[T, D]`` say, per IoU threshold, whether each was matched and whether it matched an ignored gt;
-    ``gt_ignored`` ``[G]`` marks the ignored (crowd or ``ignore``) ground truths.
+    ``gt_ignored`` ``[G]`` marks the ignored (crowd or ``ignore``) ground truths; ``gt_matched``
+    ``[T, G]`` says which ground truths a detection took.
     """
 
     scores: np.ndarray
     dt_matched: np.ndarray
     dt_ignored: np.ndarray
     gt_ignored: np.ndarray
+    gt_matched: np.ndarray
 
 
 def sort_image(
@@ -103,9 +105,9 @@ def match(
     n_reg = int(np.count_nonzero(~gt_ignored))
     dt_matched = np.zeros((n_t, n_d), dtype=bool)
     dt_ignored = np.zeros((n_t, n_d), dtype=bool)
+    gt_taken = np.zeros((n_t, n_g), dtype=bool)
     if n_d and n_g:
         thr = np.minimum(iou_thresholds, 1 - 1e-10)[:, None]  # [T, 1]
-        gt_taken = np.zeros((n_t, n_g), dtype=bool)
         reachable = ious.max(axis=1) >= thr.min()
         for d in np.flatnonzero(reachable):
             row = ious[d]  # [G]
@@ -121,7 +123,7 @@ def match(
             dt_matched[t_hit, d] = True
             dt_ignored[t_hit, d] = gt_ignored[g_hit]
             gt_taken[t_hit, g_hit] = True
-    return ImageMatch(scores, dt_matched, dt_ignored, gt_ignored)
+    return ImageMatch(scores, dt_matched, dt_ignored, gt_ignored, gt_taken)
 
 
 def match_image(

@@ -101,6 +101,7 @@ def render_dataset(
     *,
     lighting: str = "mixed",
     people: tuple[int, int] = (1, 15),
+    rooms: tuple[str, ...] = (),
     distractors: bool = True,
     jpeg_quality: int | None = None,
     sequence: bool = False,
@@ -117,6 +118,7 @@ def render_dataset(
     With ``video``: the H.264 MP4 ``video`` and ``<video stem>.json`` beside it (``out_dir`` unused
     unless ``video`` is relative to it: a relative ``video`` is taken as given, from the working dir).
 
+    ``rooms`` limits the room styles (``models.synth.room.STYLES``; empty: all of them).
     ``workers`` > 1 renders independent scenes in that many processes (same output as 1 worker).
 
     Returns:
@@ -132,7 +134,12 @@ def render_dataset(
     if fps <= 0:
         raise ValueError(f"fps must be positive, got {fps}")
     config = SceneConfig(
-        size=size, lighting=lighting, people=people, distractors=distractors, jpeg_quality=jpeg_quality
+        size=size,
+        lighting=lighting,
+        people=people,
+        rooms=tuple(rooms),
+        distractors=distractors,
+        jpeg_quality=jpeg_quality,
     )
     renderer = SceneRenderer(config, seed=seed)
     writer: _VideoWriter | None = None
@@ -189,6 +196,7 @@ def render_dataset(
         "lighting": lighting,
         "lighting_counts": lightings,
         "people": list(people),
+        "rooms": list(rooms) or None,
         "distractors": distractors,
         "jpeg_quality": jpeg_quality,
         "sequence": sequence,

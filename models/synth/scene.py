@@ -24,12 +24,21 @@ from models.synth.lighting import (
 )
 from models.synth.mesh import QuadSoup
 from models.synth.raster import body_boxes, draw_blob_shadows, draw_quads
-from models.synth.room import Room, RoomView, add_clothes_on_chairs, furniture_soup, render_room, sample_room
+from models.synth.room import (
+    STYLES,
+    Room,
+    RoomView,
+    add_clothes_on_chairs,
+    furniture_soup,
+    render_room,
+    sample_room,
+)
 
 
 @dataclass
 class SceneConfig:
-    """What to render. ``people`` is an inclusive range per scene; ``jpeg_quality`` None = random."""
+    """What to render. ``people`` is an inclusive range per scene; ``jpeg_quality`` None = random;
+    ``rooms`` the room styles to draw from, equally often (empty: all of ``STYLES``, weighted)."""
 
     size: int = 608
     lighting: str = "mixed"
@@ -38,6 +47,7 @@ class SceneConfig:
     jpeg_quality: int | None = None
     min_visible: float = 0.08  # drop a person's box when fewer of its box's pixels show the person
     hall_crowd: float = 2.5  # big halls get this many times the people range (crowds like exhibitions)
+    rooms: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.size < 64 or self.size > 4096:
@@ -49,6 +59,9 @@ class SceneConfig:
             raise ValueError(f"people must be a range MIN-MAX with 0 <= MIN <= MAX <= 200, got {lo}-{hi}")
         if not 0 <= self.hall_crowd <= 20:
             raise ValueError(f"hall_crowd must be 0..20, got {self.hall_crowd}")
+        unknown = [r for r in self.rooms if r not in STYLES]
+        if unknown:
+            raise ValueError(f"rooms must be among {', '.join(STYLES)}, got {', '.join(unknown)}")
         if self.jpeg_quality is not None and not 0 <= self.jpeg_quality <= 100:
             raise ValueError(f"jpeg quality must be 0..100 (0 = no JPEG artefacts), got {self.jpeg_quality}")
 
@@ -144,7 +157,7 @@ class SceneRenderer:
         model = PROJECTION_MODELS[int(rng.integers(len(PROJECTION_MODELS)))]
         disc = size / 2 * float(rng.uniform(0.93, 1.0))
         ppm = float(np.clip(size / 10.0, 40, 110))
-        room = sample_room(rng, ppm, height)
+        room = sample_room(rng, ppm, height, str(rng.choice(cfg.rooms)) if cfg.rooms else None)
         centre = (room.lo + room.hi) / 2
         span = room.hi - room.lo
         pos = np.array(

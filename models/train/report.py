@@ -3,7 +3,8 @@
 Prints one JSON object per dataset with AP, AP50, count MAE (at the weights' counting threshold,
 or ``--conf``) and the count-MAE-minimising threshold on that dataset. With ``--write-metrics
 PREFIX`` the figures are stored in the weights' metadata as ``PREFIX_ap50``, ``PREFIX_count_mae``,
-... (the file is rewritten with the same weights).
+... (the file is rewritten with the same weights). ``--breakdown`` adds recall by person size, radius
+and lighting (``models.eval.breakdown``) under ``"breakdown"``.
 """
 
 from __future__ import annotations
@@ -15,13 +16,19 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from models.eval import breakdown, load_image_conditions
 from models.net import build_model
 from models.train.validate import ValidationSet, validate
 from models.weights import load_weights, save_weights
 
 
 def evaluate_weights(
-    weights: str | Path, source: str | Path, *, input_size: int | None = None, conf: float | None = None
+    weights: str | Path,
+    source: str | Path,
+    *,
+    input_size: int | None = None,
+    conf: float | None = None,
+    with_breakdown: bool = False,
 ) -> dict[str, Any]:
     """Figures of ``weights`` on the dataset ``source`` at ``input_size`` (default: the weights')."""
     state, meta = load_weights(weights)
@@ -34,7 +41,7 @@ def evaluate_weights(
     best_conf = min(v.count_mae_by_conf, key=lambda t: (v.count_mae_by_conf[t], t))
     s = v.result.summary()
     counts = [(e.gt_count, e.dt_count) for e in v.result.per_image]
-    return {
+    figures = {
         "data": str(source),
         "input_size": size,
         "images": s["images"],
@@ -51,6 +58,11 @@ def evaluate_weights(
         "count_mae_at_best_conf": v.count_mae_by_conf[best_conf],
         "counts_gt_dt": counts if len(counts) <= 5 else None,
     }
+    if with_breakdown:
+        conditions, discs = load_image_conditions(source)
+        where = breakdown(data.dataset, v.detections, conf=threshold, conditions=conditions, discs=discs)
+        figures["breakdown"] = where.summary()
+    return figures
 
 
 def write_metrics(weights: str | Path, prefix: str, figures: dict[str, Any]) -> None:
@@ -72,9 +84,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--input-size", type=int, default=None)
     parser.add_argument("--conf", type=float, default=None)
     parser.add_argument("--write-metrics", default=None, metavar="PREFIX")
+    parser.add_argument("--breakdown", action="store_true", help="add recall by size, radius, lighting")
     args = parser.parse_args(argv)
     for source in args.data:
-        figures = evaluate_weights(args.weights, source, input_size=args.input_size, conf=args.conf)
+        figures = evaluate_weights(
+            args.weights, source, input_size=args.input_size, conf=args.conf, with_breakdown=args.breakdown
+        )
         print(json.dumps(figures))
         if args.write_metrics:
             write_metrics(args.weights, args.write_metrics, figures)

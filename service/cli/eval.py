@@ -6,6 +6,8 @@ table; with ``--json`` stdout's last line is one JSON object (``ap``, ``ap50``, 
 ``precision``, ``recall``, ``f1``, ``count_mae``, ``count_rmse``, ``count_exact``, ``count_bias``,
 ``images``, ``gt``, ``dt``, ...; undefined figures are null). A malformed file, or a detection of an
 image that is not in the ground truth, exits 2 with one line naming the file and the item.
+``--breakdown`` adds recall by person size, by position in the disc and by lighting, with misses
+split into loose boxes and people not seen (``models.eval.breakdown``).
 """
 
 from __future__ import annotations
@@ -31,11 +33,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-dets", type=int, default=100, help="detections kept per image for AP (100)")
     parser.add_argument("--plot", metavar="PR.png", help="write the precision-recall curves as PNG")
     parser.add_argument("--per-image", action="store_true", help="also list counts and errors per image")
+    parser.add_argument(
+        "--breakdown",
+        action="store_true",
+        help="also give recall by person size, radius in the disc and lighting (found/loose/missed)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from models.data.formats import load_dataset, load_detections
-    from models.eval import evaluate, format_per_image, format_summary, plot_pr
+    from models.eval import (
+        breakdown,
+        evaluate,
+        format_breakdown,
+        format_per_image,
+        format_summary,
+        load_image_conditions,
+        plot_pr,
+    )
     from service.errors import UsageError
 
     if not math.isfinite(args.conf):
@@ -48,6 +63,10 @@ def run(args: argparse.Namespace) -> int:
     gt = load_dataset(args.gt)
     detections = load_detections(args.dt)
     result = evaluate(gt, detections, conf=args.conf, max_dets=args.max_dets, dt_source=str(args.dt))
+    failures = None
+    if args.breakdown:
+        conditions, discs = load_image_conditions(args.gt)
+        failures = breakdown(gt, detections, conf=args.conf, conditions=conditions, discs=discs)
     if args.plot is not None:
         plot_pr(result, args.plot)
         print(f"wrote {args.plot}", file=sys.stderr)
@@ -55,10 +74,15 @@ def run(args: argparse.Namespace) -> int:
         doc = result.summary()
         if args.per_image:
             doc["per_image"] = result.per_image_dicts()
+        if failures is not None:
+            doc["breakdown"] = failures.summary()
         print(json.dumps(doc, allow_nan=False))
     else:
         if args.per_image:
             print(format_per_image(result))
             print()
         print(format_summary(result))
+        if failures is not None:
+            print()
+            print(format_breakdown(failures))
     return 0

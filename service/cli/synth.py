@@ -11,6 +11,8 @@ import re
 from pathlib import Path
 
 LIGHTINGS = ("normal", "dim", "ir", "dark", "mixed")
+STYLES = ("meeting", "office", "lounge", "cafeteria", "hall")
+"""``models.synth.room.STYLES``, here so that ``--help`` does not load the renderer."""
 
 
 def parse_people(text: str) -> tuple[int, int]:
@@ -25,6 +27,17 @@ def parse_people(text: str) -> tuple[int, int]:
     if hi > 200:
         raise argparse.ArgumentTypeError(f"at most 200 people per scene, got {text!r}")
     return lo, hi
+
+
+def parse_rooms(text: str) -> tuple[str, ...]:
+    """``"hall"`` -> ("hall",); ``"hall,cafeteria"`` -> ("hall", "cafeteria")."""
+    rooms = tuple(dict.fromkeys(part.strip() for part in text.split(",") if part.strip()))
+    unknown = [r for r in rooms if r not in STYLES]
+    if not rooms or unknown:
+        raise argparse.ArgumentTypeError(
+            f"expected room styles among {', '.join(STYLES)} separated by commas, got {text!r}"
+        )
+    return rooms
 
 
 def _positive_int(text: str) -> int:
@@ -81,6 +94,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="people per scene (default 1-15)",
     )
     parser.add_argument(
+        "--rooms",
+        type=parse_rooms,
+        default=(),
+        metavar="STYLE[,STYLE]",
+        help=f"room styles to render, equally often ({', '.join(STYLES)}; default all, weighted)",
+    )
+    parser.add_argument(
         "--no-distractors",
         action="store_true",
         help="no clothes on chairs, posters of people, floor reflections",
@@ -124,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             lighting=args.lighting,
             people=args.people,
+            rooms=args.rooms,
             distractors=not args.no_distractors,
             jpeg_quality=args.jpeg_quality,
             sequence=args.sequence or args.video is not None,

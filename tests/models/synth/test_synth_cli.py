@@ -21,6 +21,8 @@ from service.cli import main
         ["--size", "20"],
         ["--jpeg-quality", "300"],
         ["--fps", "-1"],
+        ["--rooms", "kitchen"],
+        ["--rooms", ","],
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(
@@ -67,6 +69,7 @@ def test_writes_frames_and_annotations(tmp_path: Path, capsys: pytest.CaptureFix
     assert capsys.readouterr().out.strip().endswith("annotations.json")
     doc = json.loads((out / "annotations.json").read_text())
     assert [im["render"]["lighting"] for im in doc["images"]] == ["ir", "ir"]
+    assert doc["info"]["rooms"] is None
     assert sorted(p.name for p in (out / "images").iterdir()) == ["synth_000000.jpg", "synth_000001.jpg"]
 
 
@@ -79,3 +82,25 @@ def test_bench_prints_frames_per_second(capsys: pytest.CaptureFixture[str]) -> N
     assert doc["size"] == 128
     assert set(doc["fps"]) == {"random_scenes", "sequence", "room_and_develop_only"}
     assert all(v > 0 for v in doc["fps"].values())
+
+
+def test_rooms_limits_the_room_styles(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "halls"
+    argv = ["synth", "--out", str(out), "--frames", "4", "--size", "128", "--people", "1-2", "--quiet"]
+    assert main([*argv, "--rooms", "hall,lounge"]) == 0
+    capsys.readouterr()
+    doc = json.loads((out / "annotations.json").read_text())
+    styles = [im["render"]["style"] for im in doc["images"]]
+    assert set(styles) <= {"hall", "lounge"}
+    assert doc["info"]["rooms"] == ["hall", "lounge"]
+    assert main([*argv, "--rooms", "hall"]) == 0
+    halls = json.loads((out / "annotations.json").read_text())["images"]
+    assert [im["render"]["style"] for im in halls] == ["hall"] * 4
+    assert all(max(im["render"]["room_m"][:2]) >= 10 for im in halls)
+
+
+def test_the_cli_knows_the_renderers_room_styles() -> None:
+    from models.synth.room import STYLES
+    from service.cli.synth import STYLES as CLI_STYLES
+
+    assert CLI_STYLES == STYLES
