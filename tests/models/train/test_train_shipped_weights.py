@@ -10,7 +10,7 @@ from models.eval import evaluate
 from models.synth import SceneConfig, SceneRenderer
 
 AP50_BAR = 0.25
-"""The shipped model measured AP50 0.73 on 200 held-out rendered frames and 0.43 on exactly these
+"""The shipped model measured AP50 0.78 on 200 held-out rendered frames and 0.47 on exactly these
 four frames (models/weights/README.md); the bar leaves a margin for platform differences."""
 
 
@@ -42,4 +42,4 @@ def test_default_weights_detect_people_on_a_fresh_rendered_frame() -> None:
     result = evaluate(Dataset(images, annotations), detections, conf=detector.conf_threshold)
     assert result.gt > 10
     assert result.ap50 is not None and result.ap50 > AP50_BAR
-    assert result.count_mae is not None and result.count_mae < 7.0  # measured 4.25
+    assert result.count_mae is not None and result.count_mae < 7.0  # measured 3.75
