@@ -59,6 +59,16 @@ class GroupStats:
     dt: int = 0
     tp: int = 0
 
+    def add(self, found: bool, overlap: float) -> None:
+        """Count one ground truth: matched (``found``), else by its best ``overlap`` (IoU)."""
+        self.gt += 1
+        if found:
+            self.found += 1
+        elif overlap >= LOOSE_IOU:
+            self.loose += 1
+        else:
+            self.missed += 1
+
     def as_dict(self, with_precision: bool) -> dict[str, Any]:
         doc: dict[str, Any] = {
             "gt": self.gt,
@@ -153,10 +163,8 @@ def breakdown(
         for is_found, overlap, s, r in zip(
             found, best, _bins(sizes, SIZE_EDGES_PX), _bins(radii, RADIUS_EDGES), strict=True
         ):
-            outcome = "found" if is_found else "loose" if overlap >= LOOSE_IOU else "missed"
             for stats in (by_size[size_labels[s]], by_radius[radius_labels[r]], group):
-                stats.gt += 1
-                setattr(stats, outcome, getattr(stats, outcome) + 1)
+                stats.add(bool(is_found), float(overlap))
     return Breakdown(float(conf), by_size, by_radius, dict(sorted(by_condition.items())))
 
 
