@@ -41,6 +41,7 @@ model:                            # the detector (SARM rotated-YOLO + ONMS)
   device: cpu                     # torch device: cpu, cuda, cuda:1 ...
   conf_threshold: null            # counting threshold (null: the weights' own)
   nms_threshold: null             # ONMS rotated-IoU threshold (null: the weights' own)
+  box_merge: true                 # refit kept boxes to the candidates ONMS suppressed (same count)
   detect_hz: null                 # detection passes per second per camera (null: as fast as it can)
   threads: null                   # torch intra-op threads (null: cores minus one)
   smoothing_window: 5             # the smoothed count is the median of this many last counts

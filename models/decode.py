@@ -8,7 +8,8 @@ For level ``k`` with stride ``s``, cell ``(c_x, c_y)`` and anchor ``(w_a, h_a)``
     score = sigmoid(t_conf)
 
 ``decode_outputs`` does this for every cell and anchor; ``encode`` is its inverse for ground-truth
-boxes (used by the loss); ``assign`` picks the level, anchor and cell responsible for each box.
+boxes (used by the loss); ``assign`` picks the level, anchor and cell responsible for each box
+(``assign_by_ratio`` several of them); ``decode_slots`` decodes the predictions at those slots.
 """
 
 from __future__ import annotations
@@ -75,6 +76,21 @@ class Assignment:
     gx: Tensor
 
 
+def _cells(
+    boxes: Tensor, level: Tensor, strides: Sequence[int], grid_sizes: Sequence[tuple[int, int]]
+) -> tuple[Tensor, Tensor]:
+    """``(gy, gx)`` ``[n]`` long: the cell of level ``level[i]`` holding box ``i``'s centre (clamped)."""
+    stride = torch.tensor(list(strides), device=boxes.device, dtype=boxes.dtype)[level]
+    sizes = torch.tensor(list(grid_sizes), device=boxes.device, dtype=torch.long)[level]  # [n, 2]
+    gx = torch.minimum(
+        torch.div(boxes[:, 0], stride, rounding_mode="floor").long().clamp(min=0), sizes[:, 1] - 1
+    )
+    gy = torch.minimum(
+        torch.div(boxes[:, 1], stride, rounding_mode="floor").long().clamp(min=0), sizes[:, 0] - 1
+    )
+    return gy, gx
+
+
 def assign(
     boxes: Tensor, anchors: Tensor, strides: Sequence[int], grid_sizes: Sequence[tuple[int, int]]
 ) -> Assignment:
@@ -86,15 +102,44 @@ def assign(
     flat = anchors.reshape(-1, 2).to(boxes)
     best = shape_iou(boxes[:, 2:4], flat).argmax(dim=1)  # [n]
     level, anchor = best // n_anchors, best % n_anchors
-    stride = torch.tensor(list(strides), device=boxes.device, dtype=boxes.dtype)[level]
-    sizes = torch.tensor(list(grid_sizes), device=boxes.device, dtype=torch.long)[level]  # [n, 2]
-    gx = torch.minimum(
-        torch.div(boxes[:, 0], stride, rounding_mode="floor").long().clamp(min=0), sizes[:, 1] - 1
-    )
-    gy = torch.minimum(
-        torch.div(boxes[:, 1], stride, rounding_mode="floor").long().clamp(min=0), sizes[:, 0] - 1
-    )
+    gy, gx = _cells(boxes, level, strides, grid_sizes)
     return Assignment(level, anchor, gy, gx)
+
+
+def assign_by_ratio(
+    boxes: Tensor,
+    anchors: Tensor,
+    strides: Sequence[int],
+    grid_sizes: Sequence[tuple[int, int]],
+    max_ratio: float,
+) -> tuple[Assignment, Tensor]:
+    """Several anchors per box: every anchor (of all ``3*A``) whose sides are within ``max_ratio`` of
+    the box's (``max(w/w_a, w_a/w, h/h_a, h_a/h) < max_ratio``), and always ``assign``'s best one, each
+    at the cell of its own level holding the centre. Returns the ``[m]`` assignment and, for each of
+    its slots, the index ``[m]`` of the ``[n, 5]`` box it predicts (ordered by box).
+    """
+    n_anchors = anchors.shape[1]
+    flat = anchors.reshape(-1, 2).to(boxes)
+    rel = boxes[:, None, 2:4].clamp(min=1e-3) / flat[None]  # [n, 3A, 2]
+    ratio = torch.maximum(rel, 1 / rel).amax(dim=2)  # [n, 3A]
+    chosen = ratio < max_ratio
+    chosen[torch.arange(len(boxes), device=boxes.device), shape_iou(boxes[:, 2:4], flat).argmax(dim=1)] = True
+    owner, best = chosen.nonzero(as_tuple=True)
+    level, anchor = best // n_anchors, best % n_anchors
+    gy, gx = _cells(boxes[owner], level, strides, grid_sizes)
+    return Assignment(level, anchor, gy, gx), owner
+
+
+def decode_slots(raw: Tensor, where: Assignment, anchors: Tensor, strides: Sequence[int]) -> Tensor:
+    """Equation 2 for the predictions at assigned slots: raw ``[m, >=5]`` -> boxes ``[m, 5]``
+    ``(cx, cy, w, h, deg)`` in input pixels (what ``decode_level`` gives at those slots)."""
+    stride = torch.tensor(list(strides), device=raw.device, dtype=raw.dtype)[where.level]
+    wh_a = anchors.to(raw)[where.level, where.anchor]  # [m, 2]
+    cx = (torch.sigmoid(raw[:, 0]) + where.gx.to(raw.dtype)) * stride
+    cy = (torch.sigmoid(raw[:, 1]) + where.gy.to(raw.dtype)) * stride
+    wh = wh_a * torch.exp(raw[:, 2:4].clamp(max=MAX_LOG_SCALE))
+    angle = normalize_angle(torch.rad2deg(torch.sigmoid(raw[:, 4]) * ANGLE_RANGE - ANGLE_RANGE / 2))
+    return torch.stack([cx, cy, wh[:, 0], wh[:, 1], angle], dim=1)
 
 
 def encode(boxes: Tensor, where: Assignment, anchors: Tensor, strides: Sequence[int]) -> Tensor:

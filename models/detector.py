@@ -2,7 +2,8 @@
 
 Per batch of frames: letterbox each to the square input (optionally blacking out everything outside
 the fisheye disc), one forward pass through the backend, decode (equation 2), confidence threshold,
-ONMS per frame, and the kept boxes mapped back to each frame's original pixels. The counting and
+ONMS per frame, the kept boxes refitted to the candidates they suppressed (``models.box_merge``; the
+kept set and so the count are ONMS's), and mapped back to each frame's original pixels. The counting and
 ONMS thresholds come from the weights' metadata, so a count is reproducible from the weights file.
 """
 
@@ -15,6 +16,7 @@ import numpy as np
 import torch
 
 from models.backends import Backend, make_backend
+from models.box_merge import merge_boxes
 from models.decode import decode_outputs
 from models.errors import WeightsError
 from models.net import RotatedYolo, build_model
@@ -51,7 +53,8 @@ class Detector:
     Attributes:
         meta: the weights' metadata; input_size: square input side in pixels;
         conf_threshold: counting threshold; nms_threshold: ONMS rotated-IoU threshold;
-        mask_disc: whether pixels outside the frame's inscribed circle are blacked out.
+        mask_disc: whether pixels outside the frame's inscribed circle are blacked out;
+        box_merge: whether kept boxes are refitted to their ONMS clusters (``models.box_merge``).
     """
 
     def __init__(
@@ -63,6 +66,7 @@ class Detector:
         conf_threshold: float,
         nms_threshold: float,
         mask_disc: bool = False,
+        box_merge: bool = True,
     ) -> None:
         if input_size % 32 or input_size <= 0:
             raise ValueError(f"input_size must be a positive multiple of 32, got {input_size}")
@@ -74,6 +78,7 @@ class Detector:
         self.conf_threshold = conf_threshold
         self.nms_threshold = nms_threshold
         self.mask_disc = mask_disc
+        self.box_merge = box_merge
         self.anchors = torch.tensor(meta.anchors, dtype=torch.float32)
         self.strides = tuple(meta.strides)
         self._masks: dict[tuple[int, int], np.ndarray] = {}
@@ -88,6 +93,7 @@ class Detector:
         backend: str = "torch",
         device: str = "cpu",
         mask_disc: bool = False,
+        box_merge: bool = True,
         meta: WeightsMeta | None = None,
     ) -> Detector:
         """A detector running ``model`` (its weights as they are now; the model is copied)."""
@@ -102,6 +108,7 @@ class Detector:
             conf_threshold=conf_threshold,
             nms_threshold=nms_threshold,
             mask_disc=mask_disc,
+            box_merge=box_merge,
         )
 
     def _prepare(self, frame_bgr: np.ndarray) -> tuple[np.ndarray, Letterbox]:
@@ -137,7 +144,10 @@ class Detector:
         rows = rows[rows[:, 5] >= self.conf_threshold]
         if rows.shape[0] > MAX_CANDIDATES:
             rows = rows[torch.topk(rows[:, 5], MAX_CANDIDATES).indices]
-        rows = rows[onms(rows[:, :5], rows[:, 5], self.nms_threshold)]
+        keep = onms(rows[:, :5], rows[:, 5], self.nms_threshold)
+        if self.box_merge:
+            rows[keep, :5] = merge_boxes(rows[:, :5], rows[:, 5], keep, self.nms_threshold)
+        rows = rows[keep]
         boxes = box.to_original(rows[:, :5]).numpy().astype(np.float32, copy=False)
         return Detections(boxes=boxes, scores=rows[:, 5].numpy().astype(np.float32, copy=True))
 
@@ -152,6 +162,7 @@ def load_detector(
     nms_threshold: float | None = None,
     *,
     mask_disc: bool = False,
+    box_merge: bool = True,
     threads: int | None = None,
 ) -> Detector:
     """Load a detector from a weights file (``.pt`` from ``save_weights``, or an exported ``.onnx``).
@@ -163,6 +174,7 @@ def load_detector(
         device: torch device (``cpu``, ``cuda``); backend: ``torch`` or ``onnxruntime``.
         conf_threshold, nms_threshold: override the weights' counting and ONMS thresholds.
         mask_disc: black out everything outside the frame's inscribed circle (the fisheye disc).
+        box_merge: refit each kept box to the candidates ONMS suppressed for it (``models.box_merge``).
         threads: set torch's intra-op thread count (once, process-wide).
 
     Raises:
@@ -178,7 +190,7 @@ def load_detector(
         )
     if path.suffix == ".onnx":
         return _load_onnx(
-            path, variant, input_size, device, backend, conf_threshold, nms_threshold, mask_disc
+            path, variant, input_size, device, backend, conf_threshold, nms_threshold, mask_disc, box_merge
         )
     state, meta = load_weights(path, expect_variant=variant)
     try:
@@ -196,6 +208,7 @@ def load_detector(
         conf_threshold=meta.conf_threshold if conf_threshold is None else conf_threshold,
         nms_threshold=meta.nms_threshold if nms_threshold is None else nms_threshold,
         mask_disc=mask_disc,
+        box_merge=box_merge,
     )
 
 
@@ -208,6 +221,7 @@ def _load_onnx(
     conf_threshold: float | None,
     nms_threshold: float | None,
     mask_disc: bool,
+    box_merge: bool,
 ) -> Detector:
     from models.backends.onnxruntime_backend import OnnxRuntimeBackend
     from models.export import onnx_input_size, read_onnx_meta
@@ -229,4 +243,5 @@ def _load_onnx(
         conf_threshold=meta.conf_threshold if conf_threshold is None else conf_threshold,
         nms_threshold=meta.nms_threshold if nms_threshold is None else nms_threshold,
         mask_disc=mask_disc,
+        box_merge=box_merge,
     )

@@ -9,6 +9,12 @@ centre is a positive (``models.decode.assign``). On positives:
   ``f`` L1 or smooth L1 - periodic in pi, so a box and the same box turned by 180 degrees cost the same;
 * confidence: ``BCE(sigmoid(t_conf), 1)``.
 
+Two options depart from the thesis (both off by default): ``anchor_ratio`` makes every anchor whose
+sides are within that ratio of the box's a positive too (YOLOv5's rule; ``decode.assign_by_ratio``),
+so that each person trains several predictions and levels; ``conf_target="iou"`` makes a positive's
+confidence target the rotated IoU of its own decoded box with the ground truth (detached) instead
+of 1, so that scores rank the better-fitted of overlapping candidates first, which is what ONMS keeps.
+
 Every other prediction is a negative, ``BCE(sigmoid(t_conf), 0)``, unless its decoded box has rotated
 IoU above ``ignore_iou`` with some ground truth of its image (the ignore band). Each term is summed
 over the batch and divided by the batch size.
@@ -23,10 +29,11 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from models.decode import assign, decode_level, encode
-from models.rotated_iou import rotated_iou
+from models.decode import Assignment, assign, assign_by_ratio, decode_level, decode_slots, encode
+from models.rotated_iou import rotated_iou, rotated_iou_pairs
 
 ANGLE_LOSSES = ("l1", "smooth_l1")
+CONF_TARGETS = ("one", "iou")
 
 
 def periodic_angle_error(pred_rad: Tensor, target_rad: Tensor) -> Tensor:
@@ -44,6 +51,9 @@ class RotatedYoloLoss(nn.Module):
             neither positives nor negatives.
         angle_loss: ``"smooth_l1"`` (``beta`` radians) or ``"l1"``.
         weights: multipliers of the terms ``xy, wh, angle, conf_pos, conf_neg``.
+        anchor_ratio: None (the thesis: one anchor per box) or the side ratio under which every
+            anchor is a positive for a box.
+        conf_target: ``"one"`` (the thesis) or ``"iou"`` (a positive's target is its box's IoU).
 
     ``forward(raw, targets)``: ``raw`` is the model's list of ``[B, A, H_k, W_k, 6]``; ``targets`` is a
     list of ``B`` tensors ``[n_i, 5]`` ``[cx, cy, w, h, deg]`` in input pixels (of the letterboxed
@@ -66,10 +76,18 @@ class RotatedYoloLoss(nn.Module):
         angle_weight: float = 1.0,
         conf_pos_weight: float = 1.0,
         conf_neg_weight: float = 1.0,
+        anchor_ratio: float | None = None,
+        conf_target: str = "one",
     ) -> None:
         super().__init__()
         if angle_loss not in ANGLE_LOSSES:
             raise ValueError(f"angle_loss must be one of {ANGLE_LOSSES}, got {angle_loss!r}")
+        if conf_target not in CONF_TARGETS:
+            raise ValueError(f"conf_target must be one of {CONF_TARGETS}, got {conf_target!r}")
+        if anchor_ratio is not None and not anchor_ratio > 1:
+            raise ValueError(f"anchor_ratio must be over 1 (or None), got {anchor_ratio}")
+        self.anchor_ratio = anchor_ratio
+        self.conf_target = conf_target
         self.register_buffer("anchors", anchors.detach().clone().float())
         self.strides = tuple(int(s) for s in strides)
         self.ignore_iou = ignore_iou
@@ -107,7 +125,13 @@ class RotatedYoloLoss(nn.Module):
             [torch.full((len(g),), i, device=device, dtype=torch.long) for i, g in enumerate(gts)]
         )
         if len(all_boxes):
-            where = assign(all_boxes, self.anchors, self.strides, grid_sizes)
+            if self.anchor_ratio is None:
+                where = assign(all_boxes, self.anchors, self.strides, grid_sizes)
+            else:
+                where, owner = assign_by_ratio(
+                    all_boxes, self.anchors, self.strides, grid_sizes, self.anchor_ratio
+                )
+                all_boxes, image = all_boxes[owner], image[owner]
             target = encode(all_boxes, where, self.anchors, self.strides)
             for k, r in enumerate(raw):
                 sel = torch.nonzero(where.level == k).squeeze(1)
@@ -132,8 +156,14 @@ class RotatedYoloLoss(nn.Module):
                 terms["angle"] = (
                     terms["angle"] + self._angle_term(periodic_angle_error(b_angle, tgt[:, 4])).sum()
                 )
+                conf_target = torch.ones_like(pred[:, 5])
+                if self.conf_target == "iou":
+                    with torch.no_grad():
+                        slots = Assignment(where.level[sel], a, gy, gx)
+                        fitted = decode_slots(pred.detach(), slots, self.anchors, self.strides)
+                        conf_target = rotated_iou_pairs(fitted, all_boxes[sel]).clamp(0.0, 1.0)
                 terms["conf_pos"] = terms["conf_pos"] + F.binary_cross_entropy_with_logits(
-                    pred[:, 5], torch.ones_like(pred[:, 5]), reduction="sum"
+                    pred[:, 5], conf_target, reduction="sum"
                 )
 
         n_ignored = 0

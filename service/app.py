@@ -59,6 +59,7 @@ def load_configured_detector(config: DaemonConfig) -> BatchDetector:
         backend=m.backend,
         conf_threshold=m.conf_threshold,
         nms_threshold=m.nms_threshold,
+        box_merge=m.box_merge,
         threads=m.threads or default_torch_threads(),
     )
 

@@ -75,6 +75,10 @@ class TrainConfig:
     augment: bool = True
     low_light: float = 0.25
     nms_iou: float = 0.45
+    anchor_ratio: float | None = None
+    """``RotatedYoloLoss(anchor_ratio=)``: several positive anchors per person (None: the thesis's one)."""
+    conf_target: str = "one"
+    """``RotatedYoloLoss(conf_target=)``: ``"one"`` (the thesis) or ``"iou"`` (IoU-aware scores)."""
     val_limit: int | None = None
     """Validate on the first this many frames of ``val`` (all when None)."""
     seed: int = 0
@@ -229,7 +233,9 @@ def train(
         raise DataError("--freeze-blocks", "", str(err)) from None
     memory_format = torch.channels_last if cfg.channels_last else torch.contiguous_format
     model = model.to(device).to(memory_format=memory_format)  # type: ignore[call-overload]
-    criterion = RotatedYoloLoss(model.anchors, model.strides).to(device)
+    criterion = RotatedYoloLoss(
+        model.anchors, model.strides, anchor_ratio=cfg.anchor_ratio, conf_target=cfg.conf_target
+    ).to(device)
     optimizer = make_optimizer(model, cfg)
     steps_per_epoch = len(train_set) // cfg.batch
     budget = TimeBudget(cfg.max_minutes * 60.0 if cfg.max_minutes else None)

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from models.box_merge import merge_boxes
 from models.data.dataset import read_frames, read_image
 from models.data.formats import Dataset, DetectionRecord, ImageId
 from models.decode import decode_outputs
@@ -82,8 +83,10 @@ def predict(
     score_floor: float = 0.01,
     nms_iou: float = 0.45,
     max_candidates: int = 1000,
+    box_merge: bool = True,
 ) -> list[DetectionRecord]:
-    """Detections (original pixels, after ONMS) of ``model`` on every frame of ``data``."""
+    """Detections (original pixels, after ONMS and, with ``box_merge``, ``models.box_merge``) of
+    ``model`` on every frame of ``data``, as ``Detector`` makes them."""
     was_training = model.training
     model.eval()
     records: list[DetectionRecord] = []
@@ -99,6 +102,8 @@ def predict(
                 if len(rows) > max_candidates:
                     rows = rows[torch.topk(rows[:, 5], max_candidates).indices]
                 keep = onms(rows[:, :5], rows[:, 5], nms_iou)
+                if box_merge:
+                    rows[keep, :5] = merge_boxes(rows[:, :5], rows[:, 5], keep, nms_iou)
                 rows = rows[keep]
                 boxes = data.boxes[start + j].to_original(rows[:, :5]).numpy().astype(np.float64)
                 image_id = data.image_ids[start + j]

@@ -3,7 +3,9 @@
 Measured in one process, interleaved run by run so that both see the same machine load:
 
 * ``detect``: the chosen variant's whole ``Detector.detect()`` on a 2048x2048 frame (letterbox,
-  forward, decode, threshold, ONMS, mapping back), with the given weights or random-init weights;
+  forward, decode, threshold, ONMS, box merging, mapping back), with the given weights or random-init
+  weights; ``detect_no_merge`` the same without box merging (``models.box_merge``), and the boxes
+  kept on that frame;
 * ``forward``: the variant's network forward pass alone at the same input size (same backend);
 * ``reference``: a plain Darknet-53 YOLOv3 with 3 anchors x 6 outputs per level (61.5M parameters,
   the RAPiD size class, written here independently of ``models.net``) forward pass at 608, eager
@@ -125,13 +127,22 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         with torch.inference_mode():
             reference(x_ref)
 
-    detect_s, forward_s, ref_s = [], [], []
+    def detect_plain() -> None:
+        detector.box_merge = False
+        try:
+            detector.detect(frame)
+        finally:
+            detector.box_merge = True
+
+    detect_s, plain_s, forward_s, ref_s = [], [], [], []
     for i in range(args.runs + 2):
         d = timed(lambda: detector.detect(frame))
+        p = timed(detect_plain)
         f = timed(lambda: detector.backend(x))
         r = timed(ref_forward) if reference is not None else float("nan")
         if i >= 2:
             detect_s.append(d)
+            plain_s.append(p)
             forward_s.append(f)
             ref_s.append(r)
     result: dict[str, Any] = {
@@ -143,6 +154,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "runs": args.runs,
         "parameters": sum(p.numel() for p in build_model(variant).parameters()),
         "detect_ms": 1e3 * statistics.median(detect_s),
+        "detect_no_merge_ms": 1e3 * statistics.median(plain_s),
+        "boxes": len(detector.detect(frame)),
         "forward_ms": 1e3 * statistics.median(forward_s),
     }
     if reference is not None:
@@ -172,7 +185,8 @@ def run(args: argparse.Namespace) -> int:
         f"input {result['input_size']}, {result['frame']} frame, {result['threads']} threads, "
         f"median of {result['runs']}"
     )
-    print(f"  whole detect():        {result['detect_ms']:8.1f} ms")
+    print(f"  whole detect():        {result['detect_ms']:8.1f} ms ({result['boxes']} boxes)")
+    print(f"  without box merging:   {result['detect_no_merge_ms']:8.1f} ms")
     print(f"  forward only:          {result['forward_ms']:8.1f} ms")
     if "reference_forward_ms" in result:
         print(

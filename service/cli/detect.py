@@ -29,6 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--mask-disc", action="store_true", help="black out everything outside the fisheye disc"
     )
+    parser.add_argument(
+        "--box-merge",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="refit each kept box to the candidates ONMS suppressed for it (default on; same count)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON list (CEPDOF results format)")
     parser.add_argument("--draw", metavar="DIR", help="write annotated images to DIR")
 
@@ -75,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         conf_threshold=args.conf,
         nms_threshold=args.nms,
         mask_disc=args.mask_disc,
+        box_merge=args.box_merge,
     )
     draw_dir = Path(args.draw) if args.draw else None
     if draw_dir is not None:

@@ -75,6 +75,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--augment", action=argparse.BooleanOptionalAction, default=True)
     parser.add_argument("--low-light", type=float, default=0.25, help="probability of low-light simulation")
     parser.add_argument("--nms-iou", type=float, default=0.45, help="ONMS rotated-IoU threshold")
+    parser.add_argument(
+        "--anchor-ratio",
+        type=float,
+        default=None,
+        metavar="R",
+        help="every anchor whose sides are within R times a person's is a positive for it (YOLOv5 uses "
+        "4; default: the thesis's one best anchor)",
+    )
+    parser.add_argument(
+        "--conf-target",
+        choices=("one", "iou"),
+        default="one",
+        help="a positive's confidence target: 1 (the thesis) or the rotated IoU of its box (IoU-aware)",
+    )
     parser.add_argument("--out", default="runs/train", metavar="RUN_DIR")
     parser.add_argument("--resume", default=None, metavar="CKPT", help="continue from a checkpoint (last.pt)")
     parser.add_argument("--seed", type=int, default=0)
@@ -129,6 +143,8 @@ def _check(args: argparse.Namespace) -> None:
     for path in [*args.data, args.val]:
         if not Path(path).exists():
             raise UsageError(f"{path}: no such dataset file or folder")
+    if args.anchor_ratio is not None and not args.anchor_ratio > 1:
+        raise UsageError(f"--anchor-ratio: must be over 1, got {args.anchor_ratio}")
     if args.freeze_blocks < 0:
         raise UsageError(f"--freeze-blocks: must not be negative, got {args.freeze_blocks}")
     if args.init is not None and not Path(args.init).is_file():
@@ -165,6 +181,8 @@ def command_line(args: argparse.Namespace) -> str:
         "freeze_blocks",
         "low_light",
         "nms_iou",
+        "anchor_ratio",
+        "conf_target",
         "out",
         "seed",
         "device",
@@ -208,6 +226,8 @@ def run(args: argparse.Namespace) -> int:
         augment=args.augment,
         low_light=args.low_light,
         nms_iou=args.nms_iou,
+        anchor_ratio=args.anchor_ratio,
+        conf_target=args.conf_target,
         val_limit=args.val_limit,
         seed=args.seed,
         device=args.device,

@@ -119,6 +119,10 @@ class ModelConfig(Section):
     nms_threshold: float | None = Field(
         None, gt=0, lt=1, description="ONMS IoU threshold; the weights' own when empty."
     )
+    box_merge: bool = Field(
+        True,
+        description="Refit each kept box to the candidates ONMS suppressed for it (tighter boxes, same count).",
+    )
     detect_hz: float | None = Field(
         None,
         gt=0,

@@ -117,5 +117,6 @@ def test_detector_bench_runs_and_reports_json(capsys: pytest.CaptureFixture[str]
     assert main([*args, "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["variant"] == "sarm-tiny" and result["input_size"] == 128 and result["frame"] == "2048x2048"
-    assert result["detect_ms"] > 0 and result["forward_ms"] > 0
+    assert result["detect_ms"] > 0 and result["forward_ms"] > 0 and result["detect_no_merge_ms"] > 0
+    assert isinstance(result["boxes"], int)
     assert main(["bench", "detector", "--input-size", "100"]) == 2

@@ -1,4 +1,5 @@
-"""The loss (thesis eq. 4): periodicity of the angle term, the ignore band, and that it can fall."""
+"""The loss (thesis eq. 4): periodicity of the angle term, the ignore band, and that it can fall; the
+IoU-aware confidence and several-anchor options."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import pytest
 import torch
 
 from models.anchors import anchors_for
-from models.decode import assign, encode, raw_from_targets
+from models.decode import assign, assign_by_ratio, decode_level, decode_slots, encode, raw_from_targets
 from models.loss import RotatedYoloLoss, periodic_angle_error
 
 STRIDES = (8, 16, 32)
@@ -117,5 +118,87 @@ def test_loss_gradient_step_lowers_the_loss() -> None:
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     assert losses[-1] < 0.6 * losses[0]
+
+
+def test_anchor_ratio_assigns_every_anchor_within_the_ratio_and_the_best() -> None:
+    anchors = anchors_for(608)
+    boxes = torch.tensor([[44.0, 54, 20, 40, 30], [90.0, 80, 240, 230, 0]])
+    grids = [(SIZE // s, SIZE // s) for s in STRIDES]
+    where, owner = assign_by_ratio(boxes, anchors, STRIDES, grids, 2.0)
+    flat = anchors.reshape(-1, 2)
+    for i, box in enumerate(boxes):
+        rel = box[2:4] / flat
+        expected = set(torch.nonzero(torch.maximum(rel, 1 / rel).amax(dim=1) < 2.0).flatten().tolist())
+        got = {
+            int(lv) * 3 + int(a)
+            for lv, a, o in zip(where.level, where.anchor, owner, strict=True)
+            if int(o) == i
+        }
+        best = assign(boxes[i : i + 1], anchors, STRIDES, grids)
+        assert got == expected | {int(best.level[0]) * 3 + int(best.anchor[0])}
+    # 20x40 fits the three small anchors (sides within 2x), not 52x63; 240x230 the three large ones
+    assert where.level[owner == 0].tolist() == [0, 0, 0] and where.level[owner == 1].tolist() == [2, 2, 2]
+    for k in range(len(owner)):  # each slot is the cell of its own level holding the centre
+        s = STRIDES[int(where.level[k])]
+        assert (int(where.gx[k]), int(where.gy[k])) == (
+            int(boxes[owner[k], 0] // s),
+            int(boxes[owner[k], 1] // s),
+        )
+
+
+def test_decode_slots_is_decode_level_at_those_slots() -> None:
+    anchors = anchors_for(608)
+    raw = _raw(4)
+    boxes = torch.tensor([[44.0, 54, 20, 40, 30], [90.0, 80, 60, 90, -60]])
+    where, _ = assign_by_ratio(boxes, anchors, STRIDES, [(r.shape[2], r.shape[3]) for r in raw], 3.0)
+    slots = list(zip(where.level.tolist(), where.anchor, where.gy, where.gx, strict=True))
+    rows = torch.stack([raw[lv][1, a, gy, gx] for lv, a, gy, gx in slots])
+    full = [decode_level(r, anchors[k], STRIDES[k]) for k, r in enumerate(raw)]
+    expected = torch.stack([full[lv][1, a, gy, gx, :5] for lv, a, gy, gx in slots])
+    torch.testing.assert_close(decode_slots(rows, where, anchors, STRIDES), expected)
+
+
+def _perfect_raw(boxes: torch.Tensor, anchors: torch.Tensor, shift: float = 0.0) -> list[torch.Tensor]:
+    """Raw outputs whose assigned slots decode to ``boxes`` (centres moved ``shift`` px right), all
+    confident; everything else confident background."""
+    raw = [torch.zeros(1, 3, SIZE // s, SIZE // s, 6) for s in STRIDES]
+    for r in raw:
+        r[..., 5] = -12.0
+    moved = boxes.clone()
+    moved[:, 0] += shift
+    where = assign(boxes, anchors, STRIDES, [(r.shape[2], r.shape[3]) for r in raw])
+    t = raw_from_targets(encode(moved, where, anchors, STRIDES))
+    for i in range(len(boxes)):
+        raw[int(where.level[i])][0, where.anchor[i], where.gy[i], where.gx[i]] = torch.cat(
+            [t[i], torch.tensor([12.0])]
+        )
+    return raw
+
+
+def test_iou_conf_target_asks_a_loose_box_for_a_lower_score() -> None:
+    anchors = anchors_for(608)
+    boxes = torch.tensor([[44.0, 54, 20, 40, 30]])
+    one = RotatedYoloLoss(anchors, STRIDES)
+    iou = RotatedYoloLoss(anchors, STRIDES, conf_target="iou")
+    exact = _perfect_raw(boxes, anchors)
+    assert iou(exact, [boxes])[1]["conf_pos"] < 1e-4  # target IoU 1: as the thesis's target
+    loose = _perfect_raw(boxes, anchors, shift=3.0)  # still inside the cell: IoU ~0.7
+    assert one(loose, [boxes])[1]["conf_pos"] < 1e-4
+    assert iou(loose, [boxes])[1]["conf_pos"] > 2.0  # a score near 1 is now wrong for it
+    with pytest.raises(ValueError, match="conf_target"):
+        RotatedYoloLoss(anchors, STRIDES, conf_target="half")
+    with pytest.raises(ValueError, match="anchor_ratio"):
+        RotatedYoloLoss(anchors, STRIDES, anchor_ratio=1.0)
+
+
+def test_anchor_ratio_trains_several_positives_per_box() -> None:
+    anchors = anchors_for(608)
+    boxes = torch.tensor([[44.0, 54, 20, 40, 30], [90.0, 80, 60, 90, -60]])
+    raw = _raw(5)
+    _, thesis = RotatedYoloLoss(anchors, STRIDES)(raw, [boxes, boxes[:1]])
+    _, several = RotatedYoloLoss(anchors, STRIDES, anchor_ratio=2.0)(raw, [boxes, boxes[:1]])
+    grids = [(SIZE // s, SIZE // s) for s in STRIDES]
+    per_image = [len(assign_by_ratio(b, anchors, STRIDES, grids, 2.0)[1]) for b in (boxes, boxes[:1])]
+    assert thesis["n_pos"] == 3 and several["n_pos"] == sum(per_image) > 3

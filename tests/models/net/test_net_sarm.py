@@ -50,7 +50,7 @@ def test_net_attention_modules_keep_shape_and_gate_in_unit_range() -> None:
     for module in (SARM(16), CBAM(16), SE(16)):
         y = module(x)
         assert y.shape == x.shape
-        gate = y / x
+        gate = (y / x).detach()
         assert float(gate.min()) > 0.0 and float(gate.max()) < 1.0
 
 

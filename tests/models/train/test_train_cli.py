@@ -71,6 +71,18 @@ def test_tiny_run_writes_checkpoint_csv_png_and_weights(tiny_run: Path) -> None:
     assert "val_ap50" in meta.metrics
 
 
+def test_iou_aware_run_with_several_anchors_records_its_loss_settings(
+    drawn_dataset: Path, tmp_path: Path
+) -> None:
+    args = ["train", "--data", str(drawn_dataset), "--val", str(drawn_dataset), "--out", str(tmp_path)]
+    assert main([*args, *TINY, "--epochs", "1", "--anchor-ratio", "4", "--conf-target", "iou"]) == 0
+    _, meta = load_weights(tmp_path / "weights.pt")
+    assert "--anchor-ratio 4.0 --conf-target iou" in meta.recipe["command"]
+    config = torch.load(tmp_path / "last.pt", weights_only=False)["config"]
+    assert config["anchor_ratio"] == 4.0 and config["conf_target"] == "iou"
+    assert all(float(r["loss"]) > 0 for r in rows(tmp_path / "steps.csv"))
+
+
 def test_resume_continues_exactly_like_an_uninterrupted_run(
     tiny_run: Path, drawn_dataset: Path, tmp_path: Path
 ) -> None:
@@ -173,6 +185,7 @@ def test_init_with_other_attention_exits_2(
         (["--resume", "/nonexistent/last.pt"], "--resume"),
         (["--init", "/nonexistent/weights.pt"], "--init"),
         (["--freeze-blocks", "-1"], "--freeze-blocks"),
+        (["--anchor-ratio", "1"], "--anchor-ratio"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(
