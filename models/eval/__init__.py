@@ -3,7 +3,7 @@ confidence threshold, counting errors, and precision-recall plots, and where a d
 
 from __future__ import annotations
 
-from models.eval.breakdown import Breakdown, breakdown, format_breakdown, load_image_conditions
+from models.eval.breakdown import Breakdown, RenderMetadata, breakdown, format_breakdown, load_render_metadata
 from models.eval.evaluate import DEFAULT_CONF, EvalResult, ImageEval, evaluate
 from models.eval.plot import plot_pr
 from models.eval.protocol import IOU_THRESHOLDS, MAX_DETS, RECALL_THRESHOLDS
@@ -17,11 +17,12 @@ __all__ = [
     "Breakdown",
     "EvalResult",
     "ImageEval",
+    "RenderMetadata",
     "breakdown",
     "evaluate",
     "format_breakdown",
     "format_per_image",
     "format_summary",
-    "load_image_conditions",
+    "load_render_metadata",
     "plot_pr",
 ]

@@ -13,7 +13,11 @@ Groups:
   bins (the disc from the renderer's ``render.principal_point`` and ``render.disc_radius_px``, else
   the image centre and half its shorter side);
 - condition: an image's ``render.lighting`` (or a top-level ``condition``) in the annotation file;
-  precision is given per condition too (a detection belongs to its image's condition).
+  precision is given per condition too (a detection belongs to its image's condition);
+- visibility: an annotation's ``visibility`` (the renderer's share of the box's pixels that show the
+  person), in ``VISIBILITY_EDGES`` bins; only for ground truths that have one.
+
+``load_render_metadata`` reads the conditions, discs and visibilities from a COCO-style file.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from __future__ import annotations
 import itertools
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +38,8 @@ SIZE_EDGES_PX: tuple[float, ...] = (16, 24, 32, 48, 64, 96)
 """Upper edges of the size bins, ``sqrt(w * h)`` in image pixels (a last bin holds the rest)."""
 RADIUS_EDGES: tuple[float, ...] = (0.2, 0.4, 0.6, 0.8)
 """Upper edges of the radius bins, as fractions of the disc radius (a last bin holds the rest)."""
+VISIBILITY_EDGES: tuple[float, ...] = (0.15, 0.25, 0.35, 0.5)
+"""Upper edges of the visibility bins (an unoccluded person's box is about half person)."""
 MATCH_IOU = 0.5
 LOOSE_IOU = 0.3
 
@@ -91,15 +97,31 @@ class Breakdown:
     by_size: dict[str, GroupStats]
     by_radius: dict[str, GroupStats]
     by_condition: dict[str, GroupStats]
+    by_visibility: dict[str, GroupStats] = field(default_factory=dict)
+    """Empty when no ground truth has a visibility."""
 
     def summary(self) -> dict[str, Any]:
-        """A JSON-ready dict: ``{"conf", "size": {...}, "radius": {...}, "condition": {...}}``."""
-        return {
+        """A JSON-ready dict: ``{"conf", "size": {...}, "radius": {...}, "condition": {...}}``, and
+        ``"visibility": {...}`` when there are visibilities."""
+        doc = {
             "conf": self.conf,
             "size": {k: v.as_dict(False) for k, v in self.by_size.items()},
             "radius": {k: v.as_dict(False) for k, v in self.by_radius.items()},
             "condition": {k: v.as_dict(True) for k, v in self.by_condition.items()},
         }
+        if self.by_visibility:
+            doc["visibility"] = {k: v.as_dict(False) for k, v in self.by_visibility.items()}
+        return doc
+
+
+@dataclass(frozen=True)
+class RenderMetadata:
+    """What a renderer's annotation file says beyond the boxes: each image's condition and disc,
+    and each annotation's visibility (keyed by annotation id)."""
+
+    conditions: dict[ImageId, str] = field(default_factory=dict)
+    discs: dict[ImageId, Disc] = field(default_factory=dict)
+    visibility: dict[int | str, float] = field(default_factory=dict)
 
 
 def bin_labels(edges: Sequence[float], digits: int = 0) -> list[str]:
@@ -119,16 +141,21 @@ def breakdown(
     conf: float,
     conditions: Mapping[ImageId, str] | None = None,
     discs: Mapping[ImageId, Disc] | None = None,
+    visibility: Mapping[int | str, float] | None = None,
 ) -> Breakdown:
-    """Recall by size, radius and condition at ``conf`` (see the module docstring).
+    """Recall by size, radius, condition and visibility at ``conf`` (see the module docstring).
 
     ``detections`` must name images of ``gt`` (``Dataset.match_image_id``; others are skipped, as
     ``evaluate`` has refused them already). ``conditions`` maps image ids to a condition name
-    (images without one are ``"unknown"``); ``discs`` gives each image's disc.
+    (images without one are ``"unknown"``); ``discs`` gives each image's disc; ``visibility`` maps
+    annotation ids to their visibility.
     """
     size_labels, radius_labels = bin_labels(SIZE_EDGES_PX), bin_labels(RADIUS_EDGES, 1)
+    visibility_labels = bin_labels(VISIBILITY_EDGES, 2)
+    visibility = visibility or {}
     by_size = {k: GroupStats() for k in size_labels}
     by_radius = {k: GroupStats() for k in radius_labels}
+    by_visibility = {k: GroupStats() for k in visibility_labels}
     by_condition: dict[str, GroupStats] = {}
     by_image: dict[ImageId, list[DetectionRecord]] = {image.id: [] for image in gt.images}
     for det in detections:
@@ -160,12 +187,19 @@ def breakdown(
         found, best = taken[regular], best[regular]
         sizes = np.sqrt(np.clip(boxes[:, 2] * boxes[:, 3], 0, None))
         radii = np.hypot(boxes[:, 0] - disc.cx, boxes[:, 1] - disc.cy) / max(disc.radius, 1e-9)
-        for is_found, overlap, s, r in zip(
-            found, best, _bins(sizes, SIZE_EDGES_PX), _bins(radii, RADIUS_EDGES), strict=True
+        shown = [visibility.get(anns[i].id) if anns[i].id is not None else None for i in gt_order[regular]]
+        for is_found, overlap, s, r, v in zip(
+            found, best, _bins(sizes, SIZE_EDGES_PX), _bins(radii, RADIUS_EDGES), shown, strict=True
         ):
-            for stats in (by_size[size_labels[s]], by_radius[radius_labels[r]], group):
+            groups = [by_size[size_labels[s]], by_radius[radius_labels[r]], group]
+            if v is not None:
+                groups.append(
+                    by_visibility[visibility_labels[int(_bins(np.array([v]), VISIBILITY_EDGES)[0])]]
+                )
+            for stats in groups:
                 stats.add(bool(is_found), float(overlap))
-    return Breakdown(float(conf), by_size, by_radius, dict(sorted(by_condition.items())))
+    kept_visibility = by_visibility if any(g.gt for g in by_visibility.values()) else {}
+    return Breakdown(float(conf), by_size, by_radius, dict(sorted(by_condition.items())), kept_visibility)
 
 
 def _default_disc(width: int, height: int, boxes: np.ndarray) -> Disc:
@@ -177,21 +211,23 @@ def _default_disc(width: int, height: int, boxes: np.ndarray) -> Disc:
     return Disc(0.0, 0.0, 1.0)
 
 
-def load_image_conditions(path: str | Path) -> tuple[dict[ImageId, str], dict[ImageId, Disc]]:
-    """Conditions and discs of a COCO-style annotation file's images (see the module docstring);
-    images without them are left out. Any other kind of source gives two empty maps."""
+def load_render_metadata(path: str | Path) -> RenderMetadata:
+    """Conditions and discs of a COCO-style annotation file's images, and its annotations'
+    visibilities (see the module docstring); what is missing is left out. Any other kind of source
+    (a HABBOF folder, an unreadable file) gives empty maps."""
     p = Path(path)
     if p.is_dir():
         p = p / "annotations.json"
     if not p.is_file():
-        return {}, {}
+        return RenderMetadata()
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
     except (OSError, ValueError):
-        return {}, {}
-    conditions: dict[ImageId, str] = {}
-    discs: dict[ImageId, Disc] = {}
-    for raw in doc.get("images", []) if isinstance(doc, dict) else []:
+        return RenderMetadata()
+    if not isinstance(doc, dict):
+        return RenderMetadata()
+    found = RenderMetadata()
+    for raw in doc.get("images", []):
         if not isinstance(raw, dict) or "id" not in raw:
             continue
         render = raw.get("render")
@@ -199,11 +235,14 @@ def load_image_conditions(path: str | Path) -> tuple[dict[ImageId, str], dict[Im
             render = {}
         condition = render.get("lighting", raw.get("condition"))
         if isinstance(condition, str):
-            conditions[raw["id"]] = condition
+            found.conditions[raw["id"]] = condition
         centre, radius = render.get("principal_point"), render.get("disc_radius_px")
         if isinstance(centre, list) and len(centre) == 2 and isinstance(radius, (int, float)):
-            discs[raw["id"]] = Disc(float(centre[0]), float(centre[1]), float(radius))
-    return conditions, discs
+            found.discs[raw["id"]] = Disc(float(centre[0]), float(centre[1]), float(radius))
+    for raw in doc.get("annotations", []):
+        if isinstance(raw, dict) and "id" in raw and isinstance(raw.get("visibility"), (int, float)):
+            found.visibility[raw["id"]] = float(raw["visibility"])
+    return found
 
 
 def format_breakdown(result: Breakdown) -> str:
@@ -213,7 +252,10 @@ def format_breakdown(result: Breakdown) -> str:
         ("size sqrt(wh) px", result.by_size, False),
         ("radius / disc", result.by_radius, False),
         ("condition", result.by_condition, True),
+        ("visibility", result.by_visibility, False),
     ):
+        if not groups:
+            continue
         head = f"{title:<18} {'gt':>6} {'recall':>7} {'loose':>7} {'missed':>7}"
         lines += ["", head + (f" {'dt':>6} {'prec.':>7}" if with_precision else "")]
         for name, stats in groups.items():

@@ -52,7 +52,8 @@ def frames_of(
 def annotation_records(frame: Frame, image_id: str, next_id: int) -> list[dict[str, Any]]:
     """COCO annotation dicts of one frame, ids counting from ``next_id``."""
     out = []
-    for k, (box, pid) in enumerate(zip(frame.boxes.tolist(), frame.person_ids.tolist(), strict=True)):
+    rows = zip(frame.boxes.tolist(), frame.person_ids.tolist(), frame.visibility.tolist(), strict=True)
+    for k, (box, pid, visibility) in enumerate(rows):
         bbox = [round(float(v), 3) for v in box]
         out.append({
             "id": next_id + k,
@@ -62,6 +63,7 @@ def annotation_records(frame: Frame, image_id: str, next_id: int) -> list[dict[s
             "category_id": 1,
             "iscrowd": 0,
             "person_id": int(pid),
+            "visibility": round(float(visibility), 3),
             "segmentation": [],
         })  # fmt: skip
     return out
@@ -203,6 +205,7 @@ def render_dataset(
         "fps": fps if sequence else None,
         "video": None if video is None else Path(video).name,
         "box_convention": "[cx, cy, w, h, degrees clockwise], h along the body, angle radial about the principal point",
+        "visibility": "share of the box's pixels that show its person (under 1 even unoccluded: the box's corners show background)",
     }
     doc = {
         "images": images,

@@ -80,12 +80,15 @@ class Person:
 
 @dataclass
 class Frame:
-    """A rendered frame: ``image [H, W, 3]`` uint8 BGR, ``boxes [N, 5]`` float32, ``person_ids [N]``."""
+    """A rendered frame: ``image [H, W, 3]`` uint8 BGR, ``boxes [N, 5]`` float32, ``person_ids [N]``;
+    ``visibility [N]`` float32 is the share of each box's pixels that show its person (occluders,
+    furniture and the box's own background take the rest, so it is under 1 even unoccluded)."""
 
     image: np.ndarray
     boxes: np.ndarray
     person_ids: np.ndarray
     info: dict[str, Any] = field(default_factory=dict)
+    visibility: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
 
 
 @dataclass
@@ -290,7 +293,8 @@ class SceneRenderer:
         min_px = max(6.0, 20.0 * (self.config.size / 608) ** 2)
         keep = (visible >= np.maximum(self.config.min_visible * area, min_px)) & (boxes[:, 3] >= 4)
         pids = np.array([p.pid for p in people], np.int64)
-        return Frame(image, boxes[keep], pids[keep], dict(scene.info))
+        visibility = (visible[keep] / np.maximum(area[keep], 1e-9)).astype(np.float32)
+        return Frame(image, boxes[keep], pids[keep], dict(scene.info), visibility)
 
 
 def scene_look_develop(

@@ -16,7 +16,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from models.eval import breakdown, load_image_conditions
+from models.eval import breakdown, load_render_metadata
 from models.net import build_model
 from models.train.validate import ValidationSet, validate
 from models.weights import load_weights, save_weights
@@ -59,8 +59,15 @@ def evaluate_weights(
         "counts_gt_dt": counts if len(counts) <= 5 else None,
     }
     if with_breakdown:
-        conditions, discs = load_image_conditions(source)
-        where = breakdown(data.dataset, v.detections, conf=threshold, conditions=conditions, discs=discs)
+        found = load_render_metadata(source)
+        where = breakdown(
+            data.dataset,
+            v.detections,
+            conf=threshold,
+            conditions=found.conditions,
+            discs=found.discs,
+            visibility=found.visibility,
+        )
         figures["breakdown"] = where.summary()
     return figures
 

@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         format_breakdown,
         format_per_image,
         format_summary,
-        load_image_conditions,
+        load_render_metadata,
         plot_pr,
     )
     from service.errors import UsageError
@@ -65,8 +65,15 @@ def run(args: argparse.Namespace) -> int:
     result = evaluate(gt, detections, conf=args.conf, max_dets=args.max_dets, dt_source=str(args.dt))
     failures = None
     if args.breakdown:
-        conditions, discs = load_image_conditions(args.gt)
-        failures = breakdown(gt, detections, conf=args.conf, conditions=conditions, discs=discs)
+        found = load_render_metadata(args.gt)
+        failures = breakdown(
+            gt,
+            detections,
+            conf=args.conf,
+            conditions=found.conditions,
+            discs=found.discs,
+            visibility=found.visibility,
+        )
     if args.plot is not None:
         plot_pr(result, args.plot)
         print(f"wrote {args.plot}", file=sys.stderr)

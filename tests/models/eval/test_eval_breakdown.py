@@ -1,4 +1,5 @@
-"""``models.eval.breakdown``: found / loose / missed by size, radius and condition; the CLI's tables."""
+"""``models.eval.breakdown``: found / loose / missed by size, radius, condition and visibility; the
+CLI's tables."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pytest
 from eval_support import dets, make_dataset
 
 from models.data.formats import write_dataset, write_detections
-from models.eval import breakdown, evaluate, load_image_conditions
+from models.eval import RenderMetadata, breakdown, evaluate, load_render_metadata
 from models.eval.breakdown import Disc, bin_labels
 from service.cli import main
 
@@ -71,6 +72,17 @@ def test_a_lower_threshold_finds_more_and_the_disc_moves_the_radius(scene: tuple
     assert shifted["radius"][">=0.8"]["gt"] == 3
 
 
+def test_visibility_groups_only_the_people_that_have_one(scene: tuple) -> None:
+    gt, detections = scene
+    assert "visibility" not in breakdown(gt, detections, conf=0.5).summary()
+    # image a: 2 = RIM (loose), 3 = BIG (missed), 4 = the ignored person (left out)
+    doc = breakdown(gt, detections, conf=0.5, visibility={2: 0.2, 3: 0.3, 4: 0.9}).summary()["visibility"]
+    assert list(doc) == ["<0.15", "0.15-0.25", "0.25-0.35", "0.35-0.50", ">=0.50"]
+    assert doc["0.15-0.25"] == {"gt": 1, "recall": 0.0, "loose": 1.0, "missed": 0.0}
+    assert doc["0.25-0.35"] == {"gt": 1, "recall": 0.0, "loose": 0.0, "missed": 1.0}
+    assert sum(group["gt"] for group in doc.values()) == 2
+
+
 def test_bin_labels() -> None:
     assert bin_labels((16, 24)) == ["<16", "16-24", ">=24"]
     assert bin_labels((0.2, 0.4), 1) == ["<0.2", "0.2-0.4", ">=0.4"]
@@ -85,15 +97,19 @@ def test_conditions_and_discs_come_from_the_render_metadata(tmp_path: Path) -> N
             {"id": "y", "file_name": "y.jpg", "width": 200, "height": 200, "condition": "IRill"},
             {"id": "z", "file_name": "z.jpg", "width": 200, "height": 200},
         ],
-        "annotations": [],
+        "annotations": [
+            {"id": 7, "image_id": "x", "bbox": [50, 50, 10, 20, 0], "visibility": 0.42},
+            {"id": 8, "image_id": "x", "bbox": [90, 50, 10, 20, 0]},
+        ],
     }  # fmt: skip
     path.write_text(json.dumps(doc))
-    conditions, discs = load_image_conditions(path)
-    assert conditions == {"x": "ir", "y": "IRill"}
-    assert discs == {"x": Disc(98.0, 101.0, 95.5)}
-    assert load_image_conditions(tmp_path / "missing.json") == ({}, {})
+    found = load_render_metadata(path)
+    assert found.conditions == {"x": "ir", "y": "IRill"}
+    assert found.discs == {"x": Disc(98.0, 101.0, 95.5)}
+    assert found.visibility == {7: 0.42}
+    assert load_render_metadata(tmp_path / "missing.json") == RenderMetadata()
     (tmp_path / "broken.json").write_text("{not json")
-    assert load_image_conditions(tmp_path / "broken.json") == ({}, {})
+    assert load_render_metadata(tmp_path / "broken.json") == RenderMetadata()
 
 
 def test_eval_cli_prints_the_breakdown(

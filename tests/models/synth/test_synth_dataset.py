@@ -26,6 +26,7 @@ def test_annotations_pass_the_reader_and_match_the_schema(small_dataset: Path) -
         assert a["category_id"] == 1 and a["iscrowd"] == 0 and a["segmentation"] == []
         assert len(a["bbox"]) == 5 and abs(a["area"] - a["bbox"][2] * a["bbox"][3]) < 0.01
         assert isinstance(a["person_id"], int)
+        assert 0.08 <= a["visibility"] <= 1.0  # boxes under 8 % visible are dropped
     dataset = load_dataset(small_dataset)
     assert len(dataset) == 4 and dataset.num_annotations == len(doc["annotations"])
     first = dataset.images[0]
