@@ -9,9 +9,10 @@ from models.detector import DEFAULT_WEIGHTS, load_detector
 from models.eval import evaluate
 from models.synth import SceneConfig, SceneRenderer
 
-AP50_BAR = 0.25
-"""The shipped model measured AP50 0.78 on 200 held-out rendered frames and 0.47 on exactly these
-four frames (models/weights/README.md); the bar leaves a margin for platform differences."""
+AP50_BAR = 0.4
+"""The shipped model (version 4) measured AP50 0.80 on 200 held-out rendered frames and 0.64 on
+exactly these four frames, count MAE 1.25 (models/weights/README.md); the bars leave a margin for
+platform differences."""
 
 
 def test_default_weights_are_small_and_carry_their_recipe() -> None:
@@ -22,7 +23,7 @@ def test_default_weights_are_small_and_carry_their_recipe() -> None:
     assert meta.input_size % 32 == 0
     assert 0.0 < meta.conf_threshold < 1.0
     assert meta.recipe["command"].startswith("occupancy train ")
-    assert meta.metrics["test_ap50"] > 0.6
+    assert meta.metrics["test_ap50"] > 0.6 and meta.metrics["testcur_ap50"] > 0.6
 
 
 def test_default_weights_detect_people_on_a_fresh_rendered_frame() -> None:
@@ -42,4 +43,4 @@ def test_default_weights_detect_people_on_a_fresh_rendered_frame() -> None:
     result = evaluate(Dataset(images, annotations), detections, conf=detector.conf_threshold)
     assert result.gt > 10
     assert result.ap50 is not None and result.ap50 > AP50_BAR
-    assert result.count_mae is not None and result.count_mae < 7.0  # measured 3.75
+    assert result.count_mae is not None and result.count_mae < 4.0  # measured 1.25
