@@ -11,6 +11,9 @@ A candidate joins the kept box it overlaps most (rotated IoU), if that IoU is at
 threshold; its weight is ``score * IoU``. Centres and sizes are averaged directly; angles on the
 doubled-angle circle (a box's angle is periodic in 180 degrees), so that -89 and 89 degrees average
 to 90, not 0. Candidates that overlap no kept box enough leave it alone.
+
+``suppress`` is the whole step after decoding, shared by ``Detector`` and the evaluation's
+``predict``: score floor, the best candidates, ONMS, and the merging.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from __future__ import annotations
 import torch
 
 from models.boxes import normalize_angle
+from models.onms import onms
 from models.rotated_iou import rotated_iou
 
 
@@ -54,3 +58,21 @@ def merge_boxes(
     merged[:, 4] = torch.rad2deg(torch.atan2(weight @ torch.sin(doubled), weight @ torch.cos(doubled)) / 2)
     merged[:, 4] = normalize_angle(merged[:, 4])
     return merged.to(boxes.dtype)
+
+
+def suppress(
+    rows: torch.Tensor, *, min_score: float, max_candidates: int, iou_threshold: float, merge: bool = True
+) -> torch.Tensor:
+    """The people among one frame's decoded rows: ``[N, 6]`` ``(cx, cy, w, h, deg, score)`` ->
+    ``[K, 6]``, highest score first. Rows under ``min_score`` are dropped and at most
+    ``max_candidates`` (the best) enter ONMS; with ``merge``, the kept boxes are refitted
+    (``merge_boxes``)."""
+    rows = rows[rows[:, 5] >= min_score]
+    if len(rows) > max_candidates:
+        rows = rows[torch.topk(rows[:, 5], max_candidates).indices]
+    keep = onms(rows[:, :5], rows[:, 5], iou_threshold)
+    if not merge:
+        return rows[keep]
+    kept = rows[keep]
+    kept[:, :5] = merge_boxes(rows[:, :5], rows[:, 5], keep, iou_threshold)
+    return kept

@@ -40,6 +40,16 @@ def _grid(h: int, w: int, device: torch.device, dtype: torch.dtype) -> tuple[Ten
     return gx, gy  # [H, W] each
 
 
+def _equation_2(raw: Tensor, gx: Tensor, gy: Tensor, stride: Tensor | int, wh_a: Tensor) -> list[Tensor]:
+    """``[cx, cy, w, h, deg]`` from ``raw [..., >=5]``; cells, strides and anchor sizes ``[..., 2]``
+    broadcast against ``raw[..., 0]``."""
+    cx = (torch.sigmoid(raw[..., 0]) + gx) * stride
+    cy = (torch.sigmoid(raw[..., 1]) + gy) * stride
+    wh = wh_a * torch.exp(raw[..., 2:4].clamp(max=MAX_LOG_SCALE))
+    angle = normalize_angle(torch.rad2deg(torch.sigmoid(raw[..., 4]) * ANGLE_RANGE - ANGLE_RANGE / 2))
+    return [cx, cy, wh[..., 0], wh[..., 1], angle]
+
+
 def decode_level(raw: Tensor, anchors: Tensor, stride: int) -> Tensor:
     """Decode one level: ``[B, A, H, W, 6]`` raw -> ``[B, A, H, W, 6]`` ``(cx, cy, w, h, deg, score)``.
 
@@ -48,12 +58,8 @@ def decode_level(raw: Tensor, anchors: Tensor, stride: int) -> Tensor:
     _, a, h, w, _ = raw.shape
     gx, gy = _grid(h, w, raw.device, raw.dtype)
     anchors = anchors.to(device=raw.device, dtype=raw.dtype).view(1, a, 1, 1, 2)
-    cx = (torch.sigmoid(raw[..., 0]) + gx) * stride
-    cy = (torch.sigmoid(raw[..., 1]) + gy) * stride
-    wh = anchors * torch.exp(raw[..., 2:4].clamp(max=MAX_LOG_SCALE))
-    angle = normalize_angle(torch.rad2deg(torch.sigmoid(raw[..., 4]) * ANGLE_RANGE - ANGLE_RANGE / 2))
-    score = torch.sigmoid(raw[..., 5])
-    return torch.stack([cx, cy, wh[..., 0], wh[..., 1], angle, score], dim=-1)
+    box = _equation_2(raw, gx, gy, stride, anchors)
+    return torch.stack([*box, torch.sigmoid(raw[..., 5])], dim=-1)
 
 
 def decode_outputs(raw: Sequence[Tensor], anchors: Tensor, strides: Sequence[int]) -> Tensor:
@@ -135,11 +141,8 @@ def decode_slots(raw: Tensor, where: Assignment, anchors: Tensor, strides: Seque
     ``(cx, cy, w, h, deg)`` in input pixels (what ``decode_level`` gives at those slots)."""
     stride = torch.tensor(list(strides), device=raw.device, dtype=raw.dtype)[where.level]
     wh_a = anchors.to(raw)[where.level, where.anchor]  # [m, 2]
-    cx = (torch.sigmoid(raw[:, 0]) + where.gx.to(raw.dtype)) * stride
-    cy = (torch.sigmoid(raw[:, 1]) + where.gy.to(raw.dtype)) * stride
-    wh = wh_a * torch.exp(raw[:, 2:4].clamp(max=MAX_LOG_SCALE))
-    angle = normalize_angle(torch.rad2deg(torch.sigmoid(raw[:, 4]) * ANGLE_RANGE - ANGLE_RANGE / 2))
-    return torch.stack([cx, cy, wh[:, 0], wh[:, 1], angle], dim=1)
+    box = _equation_2(raw, where.gx.to(raw.dtype), where.gy.to(raw.dtype), stride, wh_a)
+    return torch.stack(box, dim=1)
 
 
 def encode(boxes: Tensor, where: Assignment, anchors: Tensor, strides: Sequence[int]) -> Tensor:

@@ -16,11 +16,10 @@ import numpy as np
 import torch
 
 from models.backends import Backend, make_backend
-from models.box_merge import merge_boxes
+from models.box_merge import suppress
 from models.decode import decode_outputs
 from models.errors import WeightsError
 from models.net import RotatedYolo, build_model
-from models.onms import onms
 from models.preprocess import Letterbox, disc_mask, letterbox, to_tensor
 from models.weights import WeightsMeta, load_weights
 
@@ -141,13 +140,13 @@ class Detector:
         rows = decode_outputs([r[i : i + 1].float().cpu() for r in raw], self.anchors, self.strides)[
             0
         ]  # [N, 6]
-        rows = rows[rows[:, 5] >= self.conf_threshold]
-        if rows.shape[0] > MAX_CANDIDATES:
-            rows = rows[torch.topk(rows[:, 5], MAX_CANDIDATES).indices]
-        keep = onms(rows[:, :5], rows[:, 5], self.nms_threshold)
-        if self.box_merge:
-            rows[keep, :5] = merge_boxes(rows[:, :5], rows[:, 5], keep, self.nms_threshold)
-        rows = rows[keep]
+        rows = suppress(
+            rows,
+            min_score=self.conf_threshold,
+            max_candidates=MAX_CANDIDATES,
+            iou_threshold=self.nms_threshold,
+            merge=self.box_merge,
+        )
         boxes = box.to_original(rows[:, :5]).numpy().astype(np.float32, copy=False)
         return Detections(boxes=boxes, scores=rows[:, 5].numpy().astype(np.float32, copy=True))
 

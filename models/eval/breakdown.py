@@ -187,15 +187,25 @@ def breakdown(
         found, best = taken[regular], best[regular]
         sizes = np.sqrt(np.clip(boxes[:, 2] * boxes[:, 3], 0, None))
         radii = np.hypot(boxes[:, 0] - disc.cx, boxes[:, 1] - disc.cy) / max(disc.radius, 1e-9)
-        shown = [visibility.get(anns[i].id) if anns[i].id is not None else None for i in gt_order[regular]]
-        for is_found, overlap, s, r, v in zip(
-            found, best, _bins(sizes, SIZE_EDGES_PX), _bins(radii, RADIUS_EDGES), shown, strict=True
+        shown = np.array(
+            [
+                visibility.get(anns[i].id, np.nan) if anns[i].id is not None else np.nan
+                for i in gt_order[regular]
+            ],
+            dtype=np.float64,
+        )
+        for is_found, overlap, s, r, v, has_v in zip(
+            found,
+            best,
+            _bins(sizes, SIZE_EDGES_PX),
+            _bins(radii, RADIUS_EDGES),
+            _bins(shown, VISIBILITY_EDGES),
+            ~np.isnan(shown),
+            strict=True,
         ):
             groups = [by_size[size_labels[s]], by_radius[radius_labels[r]], group]
-            if v is not None:
-                groups.append(
-                    by_visibility[visibility_labels[int(_bins(np.array([v]), VISIBILITY_EDGES)[0])]]
-                )
+            if has_v:
+                groups.append(by_visibility[visibility_labels[v]])
             for stats in groups:
                 stats.add(bool(is_found), float(overlap))
     kept_visibility = by_visibility if any(g.gt for g in by_visibility.values()) else {}

@@ -17,12 +17,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from models.box_merge import merge_boxes
+from models.box_merge import suppress
 from models.data.dataset import read_frames, read_image
 from models.data.formats import Dataset, DetectionRecord, ImageId
 from models.decode import decode_outputs
 from models.eval import EvalResult, evaluate
-from models.onms import onms
 from models.preprocess import Letterbox, letterbox, to_tensor
 
 CONF_GRID: tuple[float, ...] = tuple(round(float(t), 3) for t in np.arange(0.05, 0.951, 0.025))
@@ -98,13 +97,13 @@ def predict(
             assert isinstance(anchors, torch.Tensor) and isinstance(strides, tuple)
             decoded = decode_outputs(raw, anchors, strides).float().cpu()  # [B, N, 6]
             for j, rows in enumerate(decoded):
-                rows = rows[rows[:, 5] >= score_floor]
-                if len(rows) > max_candidates:
-                    rows = rows[torch.topk(rows[:, 5], max_candidates).indices]
-                keep = onms(rows[:, :5], rows[:, 5], nms_iou)
-                if box_merge:
-                    rows[keep, :5] = merge_boxes(rows[:, :5], rows[:, 5], keep, nms_iou)
-                rows = rows[keep]
+                rows = suppress(
+                    rows,
+                    min_score=score_floor,
+                    max_candidates=max_candidates,
+                    iou_threshold=nms_iou,
+                    merge=box_merge,
+                )
                 boxes = data.boxes[start + j].to_original(rows[:, :5]).numpy().astype(np.float64)
                 image_id = data.image_ids[start + j]
                 records.extend(
