@@ -26,6 +26,8 @@ _EXPORTS: dict[str, str] = {
     "load_detector": "models.detector",
     "Detector": "models.detector",
     "Detections": "models.detector",
+    "load_teacher": "models.teacher",
+    "FisheyeTeacher": "models.teacher",
     "build_model": "models.net",
     "RotatedYolo": "models.net",
     "decode_outputs": "models.decode",
@@ -61,6 +63,8 @@ __all__ = [  # noqa: RUF022 - grouped like _EXPORTS
     "load_detector",
     "Detector",
     "Detections",
+    "load_teacher",
+    "FisheyeTeacher",
     "build_model",
     "RotatedYolo",
     "decode_outputs",
@@ -98,6 +102,7 @@ if TYPE_CHECKING:
     from models.preprocess import Letterbox, letterbox
     from models.rotated_iou import rotated_iou, rotated_iou_pairs
     from models.synth import SceneRenderer, render_dataset
+    from models.teacher import FisheyeTeacher, load_teacher
     from models.train import TrainConfig
     from models.weights import WeightsMeta, load_weights, save_weights
 

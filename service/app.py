@@ -47,10 +47,13 @@ def default_torch_threads() -> int:
 
 
 def load_configured_detector(config: DaemonConfig) -> BatchDetector:
-    """The detector the ``model`` section names (``models.load_detector``)."""
+    """The detector the ``model`` section names (``models.load_detector`` or ``models.load_teacher``)."""
     import models
 
     m = config.model
+    threads = m.threads or default_torch_threads()
+    if m.detector == "teacher":
+        return models.load_teacher(m.conf_threshold, m.nms_threshold, threads=threads, box_merge=m.box_merge)
     return models.load_detector(
         weights=m.weights,
         variant=m.variant,
@@ -60,7 +63,7 @@ def load_configured_detector(config: DaemonConfig) -> BatchDetector:
         conf_threshold=m.conf_threshold,
         nms_threshold=m.nms_threshold,
         box_merge=m.box_merge,
-        threads=m.threads or default_torch_threads(),
+        threads=threads,
     )
 
 

@@ -69,6 +69,7 @@ class GroundTruth:
     ``bbox`` is a float64 ``[5]`` array ``[cx, cy, w, h, degrees clockwise]``. ``iscrowd`` marks a
     region of several people (matched by intersection over the detection's area, any number of
     times); ``ignore`` marks a person that neither counts as missed nor makes a detection wrong.
+    ``score`` is the labeller's confidence for pseudo-labels (``occupancy label``), None for human labels.
     """
 
     image_id: ImageId
@@ -77,6 +78,7 @@ class GroundTruth:
     ignore: bool = False
     person_id: int | None = None
     id: int | str | None = None
+    score: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -241,6 +243,9 @@ def load_dataset(path: str | os.PathLike[str]) -> Dataset:
         ann_id = raw.get("id")
         if ann_id is not None and (isinstance(ann_id, bool) or not isinstance(ann_id, (int, str))):
             raise DataError(src, f"{item}.id", f"expected an integer or a string, got {ann_id!r}")
+        score = _number(raw, "score", src, item) if raw.get("score") is not None else None
+        if score is not None and not 0.0 <= score <= 1.0:
+            raise DataError(src, f"{item}.score", f"expected a number in [0, 1], got {score!r}")
         by_image[image_id].append(
             GroundTruth(
                 image_id=image_id,
@@ -249,6 +254,7 @@ def load_dataset(path: str | os.PathLike[str]) -> Dataset:
                 ignore=_flag(raw, "ignore", src, item),
                 person_id=person_id,
                 id=ann_id,
+                score=score,
             )
         )
     return Dataset(images, by_image, p)
@@ -366,6 +372,8 @@ def dataset_dict(dataset: Dataset) -> dict[str, Any]:
             }
             if gt.person_id is not None:
                 ann["person_id"] = gt.person_id
+            if gt.score is not None:
+                ann["score"] = gt.score
             annotations.append(ann)
             next_id += 1
     return {"images": images, "annotations": annotations, "categories": [dict(PERSON_CATEGORY)]}

@@ -1,9 +1,11 @@
-"""``occupancy detect IMAGE...``: people in still images, printed, as CEPDOF results JSON, or drawn.
+"""``occupancy detect IMAGE...``: people in images, folders or videos, printed, as CEPDOF results JSON, or drawn.
 
 With ``--json`` stdout is one JSON list in the CEPDOF results format
-``[{"image_id": "<file stem>", "bbox": [cx, cy, w, h, deg], "score": s}, ...]``. ``--draw DIR`` writes
-each image with its rotated boxes and count to ``DIR/<stem>.jpg``. An unreadable image stops the run
-before anything is printed (exit 2, one line).
+``[{"image_id": "<file stem>", "bbox": [cx, cy, w, h, deg], "score": s}, ...]``; a video's frames are
+``frame_NNNNNN`` (``service.cli.frames``). ``--draw DIR`` writes each image with its rotated boxes and
+count to ``DIR/<name>.jpg``. ``--detector teacher`` runs the COCO-trained rotate-and-detect teacher
+(``models.teacher``) instead of the SARM model, with the same output. An unreadable input stops the
+run before anything is printed (exit 2, one line).
 """
 
 from __future__ import annotations
@@ -16,9 +18,28 @@ from typing import Any
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("images", nargs="+", metavar="IMAGE", help="image files (JPEG, PNG, ...)")
     parser.add_argument(
-        "--weights", help="weights file (.pt or exported .onnx); default: the bundled weights"
+        "images",
+        nargs="+",
+        metavar="IMAGE",
+        help="image files (JPEG, PNG, ...), folders, globs or video files",
+    )
+    add_detector_arguments(parser)
+    parser.add_argument("--every", type=int, default=1, help="videos: every N-th frame (1)")
+    parser.add_argument("--json", action="store_true", help="print one JSON list (CEPDOF results format)")
+    parser.add_argument("--draw", metavar="DIR", help="write annotated images to DIR")
+
+
+def add_detector_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options that choose and tune a detector (shared by ``detect`` and ``label``)."""
+    parser.add_argument(
+        "--detector",
+        choices=("sarm", "teacher"),
+        default="sarm",
+        help="sarm: the SARM rotated-YOLO weights (default); teacher: the COCO rotate-and-detect teacher",
+    )
+    parser.add_argument(
+        "--weights", help="SARM weights file (.pt or exported .onnx); default: the bundled weights"
     )
     parser.add_argument("--conf", type=float, help="confidence (counting) threshold; default: the weights'")
     parser.add_argument("--nms", type=float, help="ONMS rotated-IoU threshold; default: the weights'")
@@ -35,8 +56,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=True,
         help="refit each kept box to the candidates ONMS suppressed for it (default on; same count)",
     )
-    parser.add_argument("--json", action="store_true", help="print one JSON list (CEPDOF results format)")
-    parser.add_argument("--draw", metavar="DIR", help="write annotated images to DIR")
 
 
 def _draw(image: Any, boxes: Any, count: int) -> Any:
@@ -62,19 +81,30 @@ def _draw(image: Any, boxes: Any, count: int) -> Any:
     return out
 
 
-def run(args: argparse.Namespace) -> int:
-    import cv2
-
-    from models.detector import load_detector
-    from models.errors import DataError
+def make_detector(args: argparse.Namespace) -> Any:
+    """The detector the options name (``models.load_detector`` or ``models.load_teacher``);
+    ``UsageError`` for options that do not fit it."""
     from service.errors import UsageError
 
     if args.conf is not None and not 0.0 <= args.conf <= 1.0:
         raise UsageError(f"--conf must be in [0, 1], got {args.conf}")
+    if args.nms is not None and not 0.0 < args.nms <= 1.0:
+        raise UsageError(f"--nms must be in (0, 1], got {args.nms}")
+    if args.detector == "teacher":
+        from models.teacher import load_teacher
+
+        given = [f"--{n.replace('_', '-')}" for n in ("weights", "input_size", "backend") if getattr(args, n)]
+        if args.mask_disc:
+            given.append("--mask-disc")
+        if given:
+            raise UsageError(f"{', '.join(given)}: not options of --detector teacher")
+        return load_teacher(args.conf, args.nms, box_merge=args.box_merge)
+    from models.detector import load_detector
+
     if args.input_size is not None and (args.input_size <= 0 or args.input_size % 32):
         raise UsageError(f"--input-size must be a positive multiple of 32, got {args.input_size}")
     backend = args.backend or ("onnxruntime" if str(args.weights or "").endswith(".onnx") else "torch")
-    detector = load_detector(
+    return load_detector(
         args.weights,
         input_size=args.input_size,
         backend=backend,
@@ -83,24 +113,30 @@ def run(args: argparse.Namespace) -> int:
         mask_disc=args.mask_disc,
         box_merge=args.box_merge,
     )
+
+
+def run(args: argparse.Namespace) -> int:
+    import cv2
+
+    from service.cli.frames import check_inputs, iter_frames
+    from service.errors import UsageError
+
+    if args.every < 1:
+        raise UsageError(f"--every must be at least 1, got {args.every}")
+    inputs = check_inputs(args.images)
+    detector = make_detector(args)
     draw_dir = Path(args.draw) if args.draw else None
     if draw_dir is not None:
         draw_dir.mkdir(parents=True, exist_ok=True)
     results: list[dict[str, object]] = []
     lines: list[str] = []
-    for name in args.images:
-        path = Path(name)
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() else None
-        if image is None:
-            raise DataError(str(path), "", "cannot read the image (missing, not an image, or corrupt)")
+    for name, image in iter_frames(inputs, every=args.every, prefix_videos=len(inputs) > 1):
         found = detector.detect(image)
         for box, score in zip(found.boxes.tolist(), found.scores.tolist(), strict=True):
-            results.append(
-                {"image_id": path.stem, "bbox": [round(v, 2) for v in box], "score": round(score, 4)}
-            )
-        lines.append(f"{path}: {len(found)} people")
+            results.append({"image_id": name, "bbox": [round(v, 2) for v in box], "score": round(score, 4)})
+        lines.append(f"{name}: {len(found)} people")
         if draw_dir is not None:
-            out = draw_dir / f"{path.stem}.jpg"
+            out = draw_dir / f"{name}.jpg"
             if not cv2.imwrite(str(out), _draw(image, found.boxes, len(found))):
                 raise UsageError(f"{out}: cannot write the annotated image")
     if args.json:

@@ -28,7 +28,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last stdout line")
     parser.add_argument(
-        "--conf", type=float, default=0.3, help="score threshold for precision/recall/F1 and counts (0.3)"
+        "--conf",
+        type=float,
+        default=0.0,
+        help="score threshold for precision/recall/F1 and counts (default 0: every detection in DT.json "
+        "counts, since `occupancy detect` already applied its weights' counting threshold)",
     )
     parser.add_argument("--max-dets", type=int, default=100, help="detections kept per image for AP (100)")
     parser.add_argument("--plot", metavar="PR.png", help="write the precision-recall curves as PNG")

@@ -34,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--data-dir", metavar="DIR", help="writable folder for the history database")
     parser.add_argument("--weights", metavar="FILE", help="detector weights (default: the bundled ones)")
+    parser.add_argument(
+        "--detector", choices=("sarm", "teacher"), help="sarm (default) or the COCO rotate-and-detect teacher"
+    )
 
 
 def build_config(args: argparse.Namespace) -> DaemonConfig:
@@ -51,8 +54,17 @@ def build_config(args: argparse.Namespace) -> DaemonConfig:
         zenoh_connect=args.zenoh_connect,
         data_dir=args.data_dir,
     )
-    if getattr(args, "weights", None):
-        config.model.weights = args.weights
+    from pydantic import ValidationError
+
+    from service.errors import UsageError
+
+    try:
+        if getattr(args, "detector", None):
+            config.model.detector = args.detector
+        if getattr(args, "weights", None):
+            config.model.weights = args.weights
+    except ValidationError as err:
+        raise UsageError(f"--detector/--weights: {err.errors()[0]['msg']}") from None
     return config
 
 

@@ -103,6 +103,12 @@ class CameraConfig(Section):
 class ModelConfig(Section):
     """The detector."""
 
+    detector: Literal["sarm", "teacher"] = Field(
+        "sarm",
+        description="sarm: the SARM rotated-YOLO weights (fast, the default); teacher: the COCO-trained "
+        "rotate-and-detect teacher (more accurate on real cameras, about 1 pass per second on 2 cores; "
+        "the video stays at the camera's rate). weights, variant, input_size and backend are SARM's.",
+    )
     weights: Path | None = Field(None, description="Weights file; the bundled default when empty.")
     variant: str | None = Field(None, description="Network variant; taken from the weights file when empty.")
     input_size: int | None = Field(
@@ -145,6 +151,16 @@ class ModelConfig(Section):
         if value is not None and value % 32:
             raise ValueError("must be a multiple of 32")
         return value
+
+    @model_validator(mode="after")
+    def _sarm_options_only_for_sarm(self) -> ModelConfig:
+        if self.detector == "teacher":
+            given = [n for n in ("weights", "variant", "input_size") if getattr(self, n) is not None]
+            if given:
+                raise ValueError(
+                    f"{', '.join(given)}: options of the SARM detector, not of detector: teacher"
+                )
+        return self
 
 
 class VideoConfig(Section):
