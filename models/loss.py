@@ -16,8 +16,10 @@ confidence target the rotated IoU of its own decoded box with the ground truth (
 of 1, so that scores rank the better-fitted of overlapping candidates first, which is what ONMS keeps.
 
 Every other prediction is a negative, ``BCE(sigmoid(t_conf), 0)``, unless its decoded box has rotated
-IoU above ``ignore_iou`` with some ground truth of its image (the ignore band). Each term is summed
-over the batch and divided by the batch size.
+IoU above ``ignore_iou`` with some ground truth of its image (the ignore band). A target tensor may
+have a sixth column, an ignore flag: flagged boxes (crowds, ignored or unsure pseudo-labels) are never
+positives and only take part in that overlap test, so the network is taught neither to find nor to
+miss them. Each term is summed over the batch and divided by the batch size.
 """
 
 from __future__ import annotations
@@ -113,8 +115,15 @@ class RotatedYoloLoss(nn.Module):
         grid_sizes = [(int(r.shape[2]), int(r.shape[3])) for r in raw]
         n_anchors = raw[0].shape[1]
         device, dtype = raw[0].device, raw[0].dtype
-        gts = [t.to(device=device, dtype=dtype).reshape(-1, 5) for t in targets]
-        gts = [g[(g[:, 2] > 1) & (g[:, 3] > 1)] for g in gts]
+        rows = [t.to(device=device, dtype=dtype) for t in targets]
+        rows = [r.reshape(-1, r.shape[-1] if r.ndim == 2 and r.shape[-1] == 6 else 5) for r in rows]
+        rows = [r[(r[:, 2] > 1) & (r[:, 3] > 1)] for r in rows]
+        flagged = [
+            r[:, 5] > 0.5 if r.shape[1] == 6 else torch.zeros(len(r), dtype=torch.bool, device=device)
+            for r in rows
+        ]
+        gts = [r[~f, :5] for r, f in zip(rows, flagged, strict=True)]
+        only_ignore = [r[f, :5] for r, f in zip(rows, flagged, strict=True)]
 
         # positives: one slot per ground truth, the last box wins where two share a slot
         pos_masks = [torch.zeros(r.shape[:4], dtype=torch.bool, device=device) for r in raw]
@@ -171,7 +180,8 @@ class RotatedYoloLoss(nn.Module):
             negative = ~pos_masks[k]
             with torch.no_grad():
                 decoded = decode_level(r.detach(), self.anchors[k], self.strides[k])  # [B, A, H, W, 6]
-                for i, g in enumerate(gts):
+                for i, (people, unsure) in enumerate(zip(gts, only_ignore, strict=True)):
+                    g = torch.cat([people, unsure]) if len(unsure) else people
                     if not len(g):
                         continue
                     boxes = decoded[i, ..., :5].reshape(-1, 5)

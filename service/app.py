@@ -24,6 +24,7 @@ from service.config.model import DaemonConfig
 from service.errors import OccupancyError, StoreError, UsageError
 from service.hub import Hub
 from service.pipeline import BatchDetector, Pipeline
+from service.reload import WeightsWatcher
 from service.sources import SourceReader, StallWatchdog, redact_url
 from service.store import HistoryStore
 from service.systemd_notify import SystemdNotifier
@@ -46,12 +47,23 @@ def default_torch_threads() -> int:
     return max(1, (os.cpu_count() or 1) - 1)
 
 
-def load_configured_detector(config: DaemonConfig) -> BatchDetector:
-    """The detector the ``model`` section names (``models.load_detector`` or ``models.load_teacher``)."""
+def load_configured_detector(config: DaemonConfig, weights: Path | None = None) -> BatchDetector:
+    """The detector the ``model`` section names (``models.load_detector`` or ``models.load_teacher``);
+    with ``weights`` (a camera's own file), the SARM model from that file."""
     import models
 
     m = config.model
     threads = m.threads or default_torch_threads()
+    if weights is not None:
+        return models.load_detector(
+            weights=weights,
+            device=m.device,
+            backend=m.backend,
+            conf_threshold=m.conf_threshold,
+            nms_threshold=m.nms_threshold,
+            box_merge=m.box_merge,
+            threads=threads,
+        )
     if m.detector == "teacher":
         return models.load_teacher(m.conf_threshold, m.nms_threshold, threads=threads, box_merge=m.box_merge)
     return models.load_detector(
@@ -121,6 +133,7 @@ class Daemon:
         self.watchdog: StallWatchdog | None = None
         self.http_port: int | None = None
         self.api_server: Any = None
+        self.weights_watcher: WeightsWatcher | None = None
         self.zenoh: Any = None
         self._parts: list[_Part] = []
         self._stopped = threading.Event()
@@ -132,11 +145,20 @@ class Daemon:
         if cfg.http.token is None and os.environ.get("OCCUPANCY_TOKEN"):
             cfg.http.token = os.environ["OCCUPANCY_TOKEN"]
         detector = self._detector or load_configured_detector(cfg)
+        own = {c.id: load_configured_detector(cfg, c.weights) for c in self.cameras if c.weights is not None}
         self._start_store()
         sinks = [self.store.record] if self.store is not None else []
         self.pipeline = Pipeline(
-            self.cameras, self.hub, detector, cfg.model, cfg.video, sinks=sinks, nice=cfg.frame_path_nice
+            self.cameras,
+            self.hub,
+            detector,
+            cfg.model,
+            cfg.video,
+            sinks=sinks,
+            nice=cfg.frame_path_nice,
+            camera_detectors=own,
         )
+        self._start_weights_watcher()
         input_size = int(getattr(detector, "input_size", 0) or 0)
         work_side = max(cfg.video.max_side, input_size)
         for camera in self.cameras:
@@ -166,6 +188,29 @@ class Daemon:
             f", http port {self.http_port}" if self.http_port else "",
         )
         return self
+
+    def _start_weights_watcher(self) -> None:
+        """Watch the weights files in use (``service.reload``) unless a detector was passed in."""
+        assert self.pipeline is not None
+        files = {c.id: c.weights for c in self.cameras if c.weights is not None}
+        if self._detector is None and self.config.model.detector == "sarm":
+            from models.detector import DEFAULT_WEIGHTS
+
+            files[""] = self.config.model.weights or DEFAULT_WEIGHTS
+        if not files:
+            return
+
+        def load(key: str, path: Path) -> BatchDetector:
+            return load_configured_detector(self.config, path)
+
+        self.weights_watcher = WeightsWatcher(files, load, self.pipeline.detect.swap)
+        self.weights_watcher.start()
+        self._parts.append(_Part("weights-watch", self.weights_watcher.stop))
+
+    def reload_weights(self) -> None:
+        """Reload every weights file in use now (what SIGHUP does)."""
+        if self.weights_watcher is not None:
+            self.weights_watcher.reload()
 
     def _start_store(self) -> None:
         store_cfg = self.config.store
@@ -296,7 +341,8 @@ class Daemon:
 
 
 def run_until_signal(daemon: Daemon, *, on_started: Any = None) -> int:
-    """Start ``daemon``, wait for SIGTERM or SIGINT, stop it, and return the exit code (0)."""
+    """Start ``daemon``, wait for SIGTERM or SIGINT, stop it, and return the exit code (0). SIGHUP
+    reloads the weights files (``Daemon.reload_weights``)."""
     wake = threading.Event()
     received: list[int] = []
 
@@ -305,6 +351,7 @@ def run_until_signal(daemon: Daemon, *, on_started: Any = None) -> int:
         wake.set()
 
     previous = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGINT)}
+    previous[signal.SIGHUP] = signal.signal(signal.SIGHUP, lambda _s, _f: daemon.reload_weights())
     notifier = SystemdNotifier(daemon.healthy)
     try:
         daemon.start()

@@ -214,13 +214,16 @@ def random_photometric(image: np.ndarray, cfg: AugmentConfig, rng: np.random.Gen
 def augment(
     image: np.ndarray, boxes: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Random geometry + photometry: ``([H, W, 3] uint8, [N, 5])`` -> same shapes (``N`` may shrink).
+    """Random geometry + photometry: ``([H, W, 3] uint8, [N, 5 or more])`` -> same shapes (``N`` may
+    shrink; columns after the fifth are carried unchanged).
 
     Boxes whose centre leaves the image after zooming in are dropped.
     """
     h, w = image.shape[:2]
     m = random_geometry((w, h), cfg, rng)
     out = warp(image, m)
-    moved = transform_boxes(boxes, m)
-    moved = moved[keep_inside(moved, w, h)]
+    moved = np.array(boxes, dtype=np.float32, copy=True).reshape(len(boxes), -1) if len(boxes) else boxes
+    if len(boxes):
+        moved[:, :5] = transform_boxes(moved[:, :5], m)  # extra columns (an ignore flag) ride along
+        moved = moved[keep_inside(moved, w, h)]
     return random_photometric(out, cfg, rng), moved

@@ -41,6 +41,8 @@ class Frame:
     path: Path
     image_id: ImageId
     boxes: np.ndarray
+    ignored: np.ndarray | None = None
+    """``[M, 5]`` crowd and ignored annotations (original pixels): neither positives nor negatives."""
 
 
 def read_frames(source: str | os.PathLike[str]) -> tuple[Dataset, list[Frame]]:
@@ -60,9 +62,15 @@ def read_frames(source: str | os.PathLike[str]) -> tuple[Dataset, list[Frame]]:
     image_dir = dataset.resolve_image_dir()
     frames = []
     for record in dataset.images:
-        anns = [a for a in dataset.annotations_by_image[record.id] if not (a.iscrowd or a.ignore)]
-        boxes = np.stack([a.bbox for a in anns]).astype(np.float32) if anns else np.zeros((0, 5), np.float32)
-        frames.append(Frame(image_dir / record.file_name, record.id, boxes))
+        anns = dataset.annotations_by_image[record.id]
+        frames.append(
+            Frame(
+                image_dir / record.file_name,
+                record.id,
+                _stack([a.bbox for a in anns if not (a.iscrowd or a.ignore)]),
+                _stack([a.bbox for a in anns if a.iscrowd or a.ignore]),
+            )
+        )
     return dataset, frames
 
 
@@ -79,14 +87,29 @@ def to_tensor(image_rgb: np.ndarray) -> Tensor:
     return torch.from_numpy(np.ascontiguousarray(image_rgb.transpose(2, 0, 1))).float().div_(255.0)
 
 
+def _stack(boxes: list[np.ndarray]) -> np.ndarray:
+    return np.stack(boxes).astype(np.float32) if boxes else np.zeros((0, 5), np.float32)
+
+
+def with_ignored(boxes: np.ndarray, ignored: np.ndarray | None) -> np.ndarray:
+    """``[N, 5]`` people and ``[M, 5]`` ignore-only boxes -> ``[N + M, 6]`` with a flag column (1 =
+    ignore only); just ``boxes`` when there is nothing to ignore."""
+    if ignored is None or not len(ignored):
+        return boxes
+    flags = np.r_[np.zeros(len(boxes)), np.ones(len(ignored))].astype(np.float32)[:, None]
+    return np.concatenate([np.concatenate([boxes, ignored]).astype(np.float32), flags], axis=1)
+
+
 def letterbox_frame(image_bgr: np.ndarray, boxes: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
     """Letterbox a BGR frame to an RGB ``size x size`` input as inference does; boxes ``[N, 5]``
     follow (input px)."""
     from models.preprocess import letterbox
 
     image, lb = letterbox(image_bgr, size)
-    moved = lb.to_input(torch.as_tensor(boxes, dtype=torch.float32).reshape(-1, 5))
-    return np.ascontiguousarray(image), np.asarray(moved, dtype=np.float32).reshape(-1, 5)
+    cols = boxes.shape[1] if boxes.ndim == 2 else 5
+    rows = np.asarray(boxes, dtype=np.float32).reshape(-1, cols).copy()
+    rows[:, :5] = lb.to_input(torch.as_tensor(rows[:, :5])).numpy()
+    return np.ascontiguousarray(image), rows
 
 
 class TrainingSet(torch.utils.data.Dataset[tuple[Tensor, Tensor]]):
@@ -129,12 +152,15 @@ class TrainingSet(torch.utils.data.Dataset[tuple[Tensor, Tensor]]):
         return len(self.frames)
 
     def letterboxed(self, index: int) -> tuple[np.ndarray, np.ndarray]:
-        """Frame ``index`` letterboxed: ``[S, S, 3]`` uint8 RGB and ``[N, 5]`` boxes in input pixels."""
+        """Frame ``index`` letterboxed: ``[S, S, 3]`` uint8 RGB and ``[N, 5]`` boxes in input pixels
+        (``[N, 6]`` with an ignore flag when the frame has ignore-only boxes, ``with_ignored``)."""
         cached = self._cache.get(index)
         if cached is not None:
             return cached
         frame = self.frames[index]
-        item = letterbox_frame(read_image(frame.path), frame.boxes, self.input_size)
+        item = letterbox_frame(
+            read_image(frame.path), with_ignored(frame.boxes, frame.ignored), self.input_size
+        )
         if len(self._cache) < self._cache_slots:
             self._cache[index] = item
         return item

@@ -6,6 +6,9 @@ Variants (an explicit registry, ``VARIANTS``):
   top-down neck, about 68M parameters, 608 input.
 * ``sarm-mobilenetv2`` - the edge variant: MobileNetV2 inverted residuals with attention after each
   block and a light FPN; ImageNet initialisation available offline (``pretrained_backbone=True``).
+* ``sarm-nanodet`` - the COCO-pretrained edge variant: NanoDet-g's CSP backbone, PAN and 3x3 head
+  convolutions (ported from the teacher's ONNX file, ``models.net.nanodet``), SARM attention per
+  level, the rotated YOLO heads; 416 input.
 * ``sarm-tiny`` - a small Darknet-style network for tests and quick experiments (256 input).
 
 Attention is one of ``ATTENTIONS`` (``sarm``, ``cbam``, ``se``, ``none``) for the thesis's ablation.
@@ -22,6 +25,7 @@ from torch import nn
 from models.anchors import anchors_for
 from models.net.backbones import DarknetBackbone, MobileNetV2Backbone
 from models.net.blocks import ATTENTIONS, CBAM, CBL, SARM, SE, AttentionResBlock
+from models.net.nanodet import CspNetG, NanoSarmNeck, init_person_confidence, load_coco_nanodet
 from models.net.necks import LightFPN, YoloV3Neck
 from models.net.pretrained import load_imagenet_mobilenetv2
 from models.net.yolo import RotatedYolo
@@ -47,7 +51,11 @@ class VariantSpec:
     make: Callable[[str], tuple[nn.Module, nn.Module]]
     input_size: int
     description: str
-    pretrained: Callable[[nn.Module], None] | None = None
+    pretrained: Callable[[nn.Module, nn.Module], object] | None = None
+    """``pretrained(backbone, neck)`` loads the variant's pretrained weights (offline files); what it
+    returns goes to ``init_heads``."""
+    init_heads: Callable[[nn.ModuleList, object], None] | None = None
+    """``init_heads(heads, pretrained_result)``: pretrained starting values of the rotated heads."""
 
 
 def _darknet53(attention: str) -> tuple[nn.Module, nn.Module]:
@@ -60,6 +68,15 @@ def _mobilenetv2(attention: str) -> tuple[nn.Module, nn.Module]:
     return backbone, LightFPN(backbone.channels, width=96, depth=2)
 
 
+def _nanodet(attention: str) -> tuple[nn.Module, nn.Module]:
+    backbone = CspNetG()
+    return backbone, NanoSarmNeck(attention, backbone.channels)
+
+
+def _imagenet_mobilenetv2(backbone: nn.Module, neck: nn.Module) -> None:
+    load_imagenet_mobilenetv2(backbone)
+
+
 def _tiny(attention: str) -> tuple[nn.Module, nn.Module]:
     backbone = DarknetBackbone(attention, (1, 1, 1, 1, 1), width=8)
     return backbone, LightFPN(backbone.channels, width=48, depth=1)
@@ -68,7 +85,14 @@ def _tiny(attention: str) -> tuple[nn.Module, nn.Module]:
 VARIANTS: dict[str, VariantSpec] = {
     "sarm-darknet53": VariantSpec(_darknet53, 608, "thesis size class: Darknet-53 + SARM, YOLOv3 neck"),
     "sarm-mobilenetv2": VariantSpec(
-        _mobilenetv2, 608, "edge: MobileNetV2 + attention, light FPN", pretrained=load_imagenet_mobilenetv2
+        _mobilenetv2, 608, "edge: MobileNetV2 + attention, light FPN", pretrained=_imagenet_mobilenetv2
+    ),
+    "sarm-nanodet": VariantSpec(
+        _nanodet,
+        416,
+        "edge, COCO-pretrained: NanoDet-g's CSP backbone, PAN and head convs + SARM per level",
+        pretrained=load_coco_nanodet,
+        init_heads=init_person_confidence,  # type: ignore[arg-type]
     ),
     "sarm-tiny": VariantSpec(_tiny, 256, "tiny Darknet-style network for tests"),
 }
@@ -87,8 +111,9 @@ def build_model(
     Args:
         variant: a key of ``VARIANTS``.
         attention: one of ``ATTENTIONS``.
-        pretrained_backbone: load ImageNet weights into the backbone (only variants that have them;
-            read from ``models/pretrained/``, never downloaded).
+        pretrained_backbone: load pretrained weights (only variants that have them, read from the
+            project's files, never downloaded): ImageNet for ``sarm-mobilenetv2``'s backbone, COCO
+            for ``sarm-nanodet``'s backbone and neck.
         anchors: ``[3, A, 2]`` anchor ``(w, h)`` in input pixels; default ``anchors_for(input_size)``.
         input_size: nominal input size (a multiple of 32); default the variant's.
 
@@ -104,11 +129,12 @@ def build_model(
     if size % 32:
         raise ValueError(f"input_size must be a multiple of 32, got {size}")
     backbone, neck = spec.make(attention)
+    loaded: object = None
     if pretrained_backbone:
         if spec.pretrained is None:
             raise ValueError(f"variant {variant!r} has no pretrained backbone")
-        spec.pretrained(backbone)
-    return RotatedYolo(
+        loaded = spec.pretrained(backbone, neck)
+    model = RotatedYolo(
         backbone,
         neck,
         anchors if anchors is not None else anchors_for(size),
@@ -116,3 +142,6 @@ def build_model(
         attention=attention,
         input_size=size,
     )
+    if pretrained_backbone and spec.init_heads is not None:
+        spec.init_heads(model.heads, loaded)
+    return model

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import torch
 from torch import Tensor, nn
 
 from models.net.necks import RotatedHead
@@ -52,8 +53,14 @@ class RotatedYolo(nn.Module):
         self.input_size = input_size
         self.frozen_blocks = 0
 
+    def blocks(self) -> list[nn.Module]:
+        """The freezable blocks, input side first: the backbone's, then the neck's pretrained parts
+        (``neck.pretrained_blocks()``, where the neck has them)."""
+        extra: list[nn.Module] = getattr(self.neck, "pretrained_blocks", list)()
+        return [*self.backbone.blocks(), *extra]  # type: ignore[operator]
+
     def freeze_leading_blocks(self, n: int) -> None:
-        """Keep the backbone's first ``n`` blocks fixed while training (Detectron's "freeze at").
+        """Keep the first ``n`` blocks (``blocks()``) fixed while training (Detectron's "freeze at").
 
         Their parameters stop taking gradients and their batch norms stay in eval mode (running
         statistics, not the batch's), so no backward pass runs through the high-resolution stem: on a
@@ -61,11 +68,11 @@ class RotatedYolo(nn.Module):
         ``n = 0`` trains everything.
 
         Raises:
-            ValueError: ``n`` is negative or more than the backbone has.
+            ValueError: ``n`` is negative or more than the model has.
         """
-        blocks = self.backbone.blocks()  # type: ignore[operator]
+        blocks = self.blocks()
         if not 0 <= n <= len(blocks):
-            raise ValueError(f"can freeze 0..{len(blocks)} backbone blocks, not {n}")
+            raise ValueError(f"can freeze 0..{len(blocks)} blocks, not {n}")
         for i, block in enumerate(blocks):
             for p in block.parameters():
                 p.requires_grad_(i >= n)
@@ -74,12 +81,17 @@ class RotatedYolo(nn.Module):
 
     def train(self, mode: bool = True) -> RotatedYolo:
         super().train(mode)
-        for block in self.backbone.blocks()[: self.frozen_blocks]:  # type: ignore[operator]
+        for block in self.blocks()[: self.frozen_blocks]:
             block.eval()
         return self
 
     def forward(self, x: Tensor) -> list[Tensor]:
-        feats = self.neck(self.backbone(x))
+        if self.training and self.frozen_blocks >= len(self.backbone.blocks()):  # type: ignore[operator]
+            with torch.no_grad():  # a wholly frozen backbone needs no autograd graph
+                c = self.backbone(x)
+            feats = self.neck(c)
+        else:
+            feats = self.neck(self.backbone(x))
         return [head(p) for head, p in zip(self.heads, feats, strict=True)]
 
     def num_parameters(self) -> int:

@@ -49,7 +49,7 @@ MODELS: dict[str, dict[str, Any]] = {
         # tensors split into 80 class logits and 44 distance bins, largest map first
         "split": [80, 44],
         "outputs": ["head_8", "head_16", "head_32"],
-        "file": "nanodet-repvgg-a0-416.onnx",
+        "file": "nanodet-g-416.onnx",
     },
 }
 

@@ -1,4 +1,4 @@
-"""NanoDet (RepVGG-A0, COCO, 416 input) through ONNX Runtime: upright images in, person boxes out.
+"""NanoDet-g (COCO, 416 input) through ONNX Runtime: upright images in, person boxes out.
 
 The shipped ONNX file (``models/teacher/weights``, made by ``models/teacher/convert.py``) ends at the
 three head convolutions; this module does NanoDet's own pre- and post-processing:
@@ -26,7 +26,7 @@ import numpy as np
 from models.errors import WeightsError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
-NANODET_FILE = WEIGHTS_DIR / "nanodet-repvgg-a0-416.onnx"
+NANODET_FILE = WEIGHTS_DIR / "nanodet-g-416.onnx"
 NANODET_SHA256 = "bd3393b13dfbf9148cce0908b4b459258a6ce898ed0dd05a8e42f48180c05301"
 """Checked on load: a damaged or replaced file is refused."""
 

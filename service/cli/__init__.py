@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "label": ("service.cli.label", "pseudo-label frames with the fisheye teacher (a CEPDOF dataset)"),
     "eval": ("service.cli.eval", "evaluate detections with the CEPDOF protocol"),
     "train": ("service.cli.train", "train a detector"),
+    "adapt": ("service.cli.adapt", "fine-tune the SARM weights to one camera with the teacher's labels"),
     "export": ("service.cli.export", "export a detector to ONNX or TorchScript"),
     "synth": ("service.cli.synth", "render synthetic overhead-fisheye scenes"),
     "bench": ("service.cli.bench", "print speed figures"),

@@ -15,8 +15,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import asdict
 from pathlib import Path
-from typing import Any
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,11 +36,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import cv2
     from tqdm import tqdm
 
-    from models.data.formats import Dataset, GroundTruth, ImageRecord, write_dataset
     from models.teacher import TeacherConfig, load_teacher
+    from models.teacher.labels import label_frames
     from service.cli.frames import check_inputs, iter_frames
     from service.errors import UsageError
 
@@ -61,48 +60,20 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.floor <= conf:
         raise UsageError(f"--floor must be in [0, --conf = {conf:g}], got {args.floor}")
     inputs = check_inputs(args.inputs)
-    teacher = load_teacher(
-        conf_threshold=args.floor
-    )  # down to the floor: the ignore band; people from ``conf``
-
-    (out / "images").mkdir(parents=True, exist_ok=True)
-    images: list[ImageRecord] = []
-    annotations: dict[Any, list[GroundTruth]] = {}
-    people = ignored = 0
-    total = sum(len(i.images) for i in inputs) or None
+    teacher = load_teacher(conf_threshold=args.floor)  # down to the floor: the ignore band
     frames = iter_frames(
         inputs, every=args.every, frames=args.frames, interval_s=args.interval, prefix_videos=len(inputs) > 1
     )
-    for name, image in tqdm(frames, total=total, desc="labelling", unit="frame", file=sys.stderr):
-        if name in annotations:
-            raise UsageError(f"two inputs give a frame named {name!r}: rename one of them")
-        file_name = f"images/{name}.jpg"
-        if not cv2.imwrite(str(out / file_name), image, [cv2.IMWRITE_JPEG_QUALITY, 95]):
-            raise UsageError(f"{out / file_name}: cannot write the image")
-        found = teacher.detect(image)
-        images.append(ImageRecord(name, file_name, image.shape[1], image.shape[0]))
-        annotations[name] = [
-            GroundTruth(name, box.astype("float64"), ignore=bool(score < conf), score=round(float(score), 4))
-            for box, score in zip(found.boxes, found.scores, strict=True)
-        ]
-        sure = int((found.scores >= conf).sum())
-        people += sure
-        ignored += len(found) - sure
-    if not images:
+    total = sum(len(i.images) for i in inputs) or None
+    progress = tqdm(frames, total=total, desc="labelling", unit="frame", file=sys.stderr)
+    summary = label_frames(teacher, progress, out, conf=conf, floor=args.floor)
+    if not summary.frames:
         raise UsageError("no frames to label")
-    write_dataset(out / "annotations.json", Dataset(images, annotations))
-    summary = {
-        "frames": len(images),
-        "people": people,
-        "ignored": ignored,
-        "conf": conf,
-        "floor": args.floor,
-        "out": str(out / "annotations.json"),
-    }
     print(
-        f"labelled {len(images)} frames: {people} people (score >= {conf:g}), "
-        f"{ignored} unsure boxes kept as ignored; wrote {out / 'annotations.json'}"
+        f"labelled {summary.frames} frames: {summary.people} people (score >= {conf:g}), "
+        f"{summary.ignored} unsure boxes kept as ignored; wrote {summary.annotations}"
     )
     if args.json:
-        print(json.dumps(summary))
+        doc = {**asdict(summary), "annotations": str(summary.annotations)}
+        print(json.dumps(doc))
     return 0

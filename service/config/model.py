@@ -60,6 +60,11 @@ class CameraConfig(Section):
         "tcp", description="RTSP transport (TCP survives NAT and loss)."
     )
     loop: bool = Field(False, description="Play a file or image sequence again from the start when it ends.")
+    weights: Path | None = Field(
+        None,
+        description="This camera's own SARM weights (for example from `occupancy adapt` on its frames); "
+        "model.weights when empty. Reloaded, like model.weights, when the file changes or on SIGHUP.",
+    )
     fps: float | None = Field(
         None, gt=0, le=120, description="Cap on frames taken from the source per second."
     )

@@ -50,6 +50,8 @@ class CameraSlot:
     mailbox: LatestFrame
     smoother: MedianSmoother
     min_interval_s: float = 0.0
+    detector_key: str = ""
+    """Which detector runs this camera: ``""`` the daemon's, else the camera's own weights file."""
     last_index: int = -1
     next_due: float = 0.0
     last_done: float = 0.0
@@ -62,8 +64,10 @@ SnapshotSink = Callable[[CountSnapshot], None]
 class DetectWorker:
     """Runs the detector as often as it can (or at ``detect_hz`` per camera) on each camera's newest frame.
 
-    When several cameras have a new frame waiting, they go through one ``detect_batch`` call (at most
-    ``max_batch`` frames). Each result is scaled to original pixels, counted inside the camera's
+    When several cameras have a new frame waiting, the ones that share a detector go through one
+    ``detect_batch`` call (at most ``max_batch`` frames). ``detectors`` maps a slot's
+    ``detector_key`` to its detector (``""``: ``detector``); ``swap(key, detector)`` replaces one
+    between two passes, so new weights take over without a restart and without a gap in the video. Each result is scaled to original pixels, counted inside the camera's
     region of interest, smoothed, and published as a ``CountSnapshot`` on ``cam.counts``; ``sinks``
     (the history store) get it too. A detector error is logged and counted, never fatal.
     """
@@ -76,8 +80,14 @@ class DetectWorker:
         sinks: Sequence[SnapshotSink] = (),
         max_batch: int = 8,
         wake: threading.Event | None = None,
+        detectors: dict[str, BatchDetector] | None = None,
     ) -> None:
-        self.detector, self.slots, self.sinks = detector, slots, tuple(sinks)
+        self.detectors: dict[str, BatchDetector] = {"": detector, **(detectors or {})}
+        self.slots, self.sinks = slots, tuple(sinks)
+        missing = {slot.detector_key for slot in slots} - set(self.detectors)
+        if missing:
+            raise KeyError(f"no detector for {sorted(missing)}")
+        self.swaps = 0
         self.max_batch = max_batch
         self.wake = wake or threading.Event()
         self._stop = threading.Event()
@@ -85,6 +95,18 @@ class DetectWorker:
         self.passes = 0
         self.errors = 0
         self.batch_sizes: list[int] = []
+
+    @property
+    def detector(self) -> BatchDetector:
+        """The daemon-wide detector (key ``""``)."""
+        return self.detectors[""]
+
+    def swap(self, key: str, detector: BatchDetector) -> None:
+        """Use ``detector`` for the cameras of ``key`` from the next pass on (the current one finishes)."""
+        if key not in self.detectors:
+            raise KeyError(key)
+        self.detectors = {**self.detectors, key: detector}  # one reference swap: no lock needed
+        self.swaps += 1
 
     def start(self) -> None:
         self._thread.start()
@@ -119,21 +141,26 @@ class DetectWorker:
             if not ready:
                 self.wake.wait(wait)
                 continue
-            try:
-                results = self.detector.detect_batch([frame.image for _, frame in ready])
-            except Exception:
-                self.errors += 1
-                log.exception("detector failed on a batch of %d (contained; retrying in 1 s)", len(ready))
-                self._stop.wait(1.0)
-                continue
-            self.passes += 1
-            self.batch_sizes = [*self.batch_sizes[-999:], len(ready)]
-            for (slot, frame), result in zip(ready, results, strict=True):
+            detectors = self.detectors
+            groups: dict[str, list[tuple[CameraSlot, Frame]]] = {}
+            for item in ready:
+                groups.setdefault(item[0].detector_key, []).append(item)
+            for key, group in groups.items():
                 try:
-                    self._publish(slot, frame, result)
+                    results = detectors[key].detect_batch([frame.image for _, frame in group])
                 except Exception:
                     self.errors += 1
-                    log.exception("camera %s: publishing a count failed (contained)", slot.config.id)
+                    log.exception("detector failed on a batch of %d (contained; retrying in 1 s)", len(group))
+                    self._stop.wait(1.0)
+                    continue
+                self.passes += 1
+                self.batch_sizes = [*self.batch_sizes[-999:], len(group)]
+                for (slot, frame), result in zip(group, results, strict=True):
+                    try:
+                        self._publish(slot, frame, result)
+                    except Exception:
+                        self.errors += 1
+                        log.exception("camera %s: publishing a count failed (contained)", slot.config.id)
 
     def _publish(self, slot: CameraSlot, frame: Frame, result: Any) -> None:
         boxes = np.array(result.boxes, dtype=np.float32).reshape(-1, 5)

@@ -31,7 +31,9 @@ class Pipeline:
         *,
         sinks: Sequence[SnapshotSink] = (),
         nice: int = FRAME_PATH_NICE,
+        camera_detectors: dict[str, BatchDetector] | None = None,
     ) -> None:
+        """``camera_detectors`` maps a camera id to its own detector (cameras with their own weights)."""
         self.wake = threading.Event()
         self.slots: list[CameraSlot] = []
         for camera in cameras:
@@ -45,9 +47,12 @@ class Pipeline:
                     mailbox=LatestFrame(on_put=self.wake.set),
                     smoother=MedianSmoother(model.smoothing_window),
                     min_interval_s=1.0 / model.detect_hz if model.detect_hz else 0.0,
+                    detector_key=camera.id if camera.id in (camera_detectors or {}) else "",
                 )
             )
-        self.detect = DetectWorker(detector, self.slots, sinks=sinks, wake=self.wake)
+        self.detect = DetectWorker(
+            detector, self.slots, sinks=sinks, wake=self.wake, detectors=dict(camera_detectors or {})
+        )
         self.outputs = [CameraOutput(slot, video, nice=nice) for slot in self.slots]
 
     def mailbox(self, camera_id: str) -> LatestFrame:

@@ -1,0 +1,282 @@
+"""Label-free site adaptation: the SARM weights fine-tuned on one camera's frames, labelled by the teacher.
+
+``adapt(frames, init, out)``:
+
+1. keeps distinct frames (``distinct_frames``: a frame too like the last one kept is skipped; at most
+   ``max_frames``, spread evenly over the input),
+2. holds back every ``1/holdout``-th of them, spread over time, for checking,
+3. labels both parts with the fisheye teacher (``models.teacher.labels``: confident boxes are people,
+   unsure ones are ignored),
+4. measures the starting weights' agreement with the teacher on the held-back frames (AP50, AP, count
+   error at the weights' own counting threshold),
+5. fine-tunes with ``models.train.train`` within ``minutes`` (the backbone frozen as its variant
+   suggests), which also picks the counting threshold that best matches the teacher's counts on the
+   held-back frames,
+6. writes the weights file with all of it in its metadata (``recipe["adapt"]``, ``metrics``).
+
+The real frames of a user's camera never leave the machine; nothing here downloads anything.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from models.errors import DataError
+from models.weights import WeightsMeta, load_weights, save_weights
+
+log = logging.getLogger(__name__)
+
+FREEZE_BLOCKS = {"sarm-nanodet": 6, "sarm-mobilenetv2": 4}
+"""Backbone blocks kept fixed while adapting: the pretrained features stay; 0 for other variants."""
+
+
+@dataclass(frozen=True)
+class AdaptConfig:
+    """Settings of one adaptation (all recorded in the weights' metadata).
+
+    Attributes:
+        minutes: fine-tuning budget (labelling takes about a second a frame on top).
+        max_frames: frames kept at most (evenly spread when more are distinct).
+        min_change: mean absolute grey-level difference (0-255) of 64x64 thumbnails under which a
+            frame counts as a near-duplicate of the last one kept.
+        holdout: share of the kept frames held back for checking (at least one frame).
+        floor: lowest teacher score kept (as ignored); conf: teacher score from which a box is a person
+            (None: the teacher's counting threshold).
+        lr, batch, warmup_steps, low_light, seed, threads: passed to ``models.train.TrainConfig``.
+    """
+
+    minutes: float = 30.0
+    max_frames: int = 200
+    min_change: float = 2.0
+    holdout: float = 0.2
+    floor: float = 0.2
+    conf: float | None = None
+    lr: float = 1e-3
+    batch: int = 8
+    warmup_steps: int = 50
+    low_light: float = 0.25
+    seed: int = 0
+    threads: int | None = None
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.minutes <= 24 * 60:
+            raise ValueError(f"minutes must be in (0, 1440], got {self.minutes}")
+        if self.max_frames < 2:
+            raise ValueError(f"max_frames must be at least 2, got {self.max_frames}")
+        if not 0.0 < self.holdout < 1.0:
+            raise ValueError(f"holdout must be in (0, 1), got {self.holdout}")
+        if self.min_change < 0:
+            raise ValueError(f"min_change must not be negative, got {self.min_change}")
+
+
+@dataclass(frozen=True)
+class AdaptResult:
+    """What ``adapt`` wrote and measured (``before``/``after``: agreement with the teacher on the
+    held-back frames: ``ap50``, ``ap``, ``count_mae``, ``conf``)."""
+
+    weights: Path
+    frames: int
+    train_frames: int
+    holdout_frames: int
+    skipped_duplicates: int
+    before: dict[str, float]
+    after: dict[str, float]
+    label_seconds: float
+    train_seconds: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _thumbnail(image: np.ndarray) -> np.ndarray:
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    return cv2.resize(grey, (64, 64), interpolation=cv2.INTER_AREA).astype(np.float32)
+
+
+def distinct_frames(
+    frames: Iterable[tuple[str, np.ndarray]], *, max_frames: int, min_change: float
+) -> tuple[list[tuple[str, np.ndarray]], int]:
+    """The frames that differ from the last one kept, at most ``max_frames`` of them spread evenly
+    over the input; and how many near-duplicates were skipped. Frames are ``(name, [H, W, 3] uint8 BGR)``.
+
+    To bound memory, once ``2 * max_frames`` distinct frames are held every second one is dropped and
+    only every second later one is considered (the spread stays even).
+    """
+    kept: list[tuple[str, np.ndarray]] = []
+    last: np.ndarray | None = None
+    skipped = 0
+    stride, seen = 1, 0
+    for name, image in frames:
+        thumb = _thumbnail(image)
+        if last is not None and float(np.abs(thumb - last).mean()) < min_change:
+            skipped += 1
+            continue
+        last = thumb
+        seen += 1
+        if (seen - 1) % stride:
+            continue
+        kept.append((name, image))
+        if len(kept) >= 2 * max_frames:
+            kept = kept[::2]
+            stride *= 2
+    if len(kept) > max_frames:
+        picks = np.linspace(0, len(kept) - 1, max_frames).round().astype(int)
+        kept = [kept[i] for i in sorted(set(picks.tolist()))]
+    return kept, skipped
+
+
+def split_holdout(
+    frames: list[tuple[str, np.ndarray]], share: float
+) -> tuple[list[tuple[str, np.ndarray]], list[tuple[str, np.ndarray]]]:
+    """``(train, held)``: every ``round(1/share)``-th frame held back (spread over time), at least one."""
+    if len(frames) < 2:
+        raise DataError("adapt", "frames", f"need at least 2 distinct frames, got {len(frames)}")
+    step = max(2, round(1.0 / share))
+    held_idx = set(range(step // 2, len(frames), step)) or {len(frames) // 2}
+    train = [f for i, f in enumerate(frames) if i not in held_idx]
+    held = [f for i, f in enumerate(frames) if i in held_idx]
+    return train, held
+
+
+def agreement(weights: Path, holdout_dir: Path, *, conf: float | None = None) -> dict[str, float]:
+    """A weights file against the teacher's labels of ``holdout_dir``: ``ap50``, ``ap``, ``count_mae``
+    and ``count_bias`` at ``conf`` (the weights' own counting threshold when None)."""
+    from models.net import build_model
+    from models.train.validate import ValidationSet, validate
+
+    state, meta = load_weights(weights)
+    model = build_model(meta.variant, attention=meta.attention, input_size=meta.input_size)
+    model.load_state_dict(state)
+    data = ValidationSet.load(holdout_dir, meta.input_size)
+    threshold = meta.conf_threshold if conf is None else conf
+    v = validate(model.eval(), data, nms_iou=meta.nms_threshold, conf=threshold)
+    s = v.result.summary()
+    return {
+        "ap50": float(s["ap50"] or 0.0),
+        "ap": float(s["ap"] or 0.0),
+        "count_mae": float(s["count_mae"]),
+        "count_bias": float(s["count_bias"]),
+        "conf": float(threshold),
+    }
+
+
+def adapt(
+    frames: Iterable[tuple[str, np.ndarray]],
+    init: Path,
+    out: Path,
+    work: Path,
+    cfg: AdaptConfig = AdaptConfig(),
+    *,
+    sources: list[str] | None = None,
+    progress: bool = True,
+) -> AdaptResult:
+    """Adapt the weights file ``init`` to the camera that ``frames`` come from; write ``out``.
+
+    ``work`` receives the labelled frames (``train/``, ``holdout/``) and the training run (``run/``).
+    ``sources`` (credentials already removed) are recorded in the metadata. Raises ``DataError`` for
+    too few frames or unusable weights.
+    """
+    from tqdm import tqdm
+
+    from models.teacher import TeacherConfig, load_teacher
+    from models.teacher.labels import label_frames
+    from models.train.loop import TrainConfig, train
+
+    _, init_meta = load_weights(init)
+    kept, skipped = distinct_frames(frames, max_frames=cfg.max_frames, min_change=cfg.min_change)
+    train_frames, held_frames = split_holdout(kept, cfg.holdout)
+    conf = TeacherConfig().conf_threshold if cfg.conf is None else cfg.conf
+    teacher = load_teacher(conf_threshold=cfg.floor, threads=cfg.threads)
+    started = time.monotonic()
+
+    def bar(items: list[tuple[str, np.ndarray]], what: str) -> Iterator[tuple[str, np.ndarray]]:
+        return iter(tqdm(items, desc=f"labelling {what}", unit="frame", disable=not progress))
+
+    train_labels = label_frames(
+        teacher, bar(train_frames, "training frames"), work / "train", conf=conf, floor=cfg.floor
+    )
+    held_labels = label_frames(
+        teacher, bar(held_frames, "held-back frames"), work / "holdout", conf=conf, floor=cfg.floor
+    )
+    label_seconds = time.monotonic() - started
+    del teacher
+    before = agreement(init, work / "holdout")
+    log.info("before adapting: %s", before)
+
+    config = init_meta.recipe.get("config", {}) if isinstance(init_meta.recipe, dict) else {}
+    tcfg = TrainConfig(
+        data=[str(work / "train")],
+        val=str(work / "holdout"),
+        out=str(work / "run"),
+        variant=init_meta.variant,
+        attention=init_meta.attention,
+        input_size=init_meta.input_size,
+        batch=min(cfg.batch, max(1, len(train_frames))),
+        epochs=10_000,
+        lr=cfg.lr,
+        warmup_steps=cfg.warmup_steps,
+        pretrained=False,
+        init=str(init),
+        freeze_blocks=FREEZE_BLOCKS.get(init_meta.variant, 0),
+        low_light=cfg.low_light,
+        nms_iou=init_meta.nms_threshold,
+        anchor_ratio=config.get("anchor_ratio"),
+        conf_target=config.get("conf_target", "one"),
+        seed=cfg.seed,
+        threads=cfg.threads,
+        max_minutes=cfg.minutes,
+        command="occupancy adapt",
+    )
+    trained = train(tcfg, progress=progress)
+    after = agreement(trained.weights, work / "holdout")
+    log.info("after adapting: %s", after)
+
+    state, meta = load_weights(trained.weights)
+    record = {
+        "sources": sources or [],
+        "init": str(init),
+        "init_sha256": init_meta.sha256,
+        "frames": len(kept),
+        "train_frames": train_labels.frames,
+        "holdout_frames": held_labels.frames,
+        "skipped_duplicates": skipped,
+        "teacher_people": train_labels.people + held_labels.people,
+        "teacher_conf": conf,
+        "teacher_floor": cfg.floor,
+        "before": before,
+        "after": after,
+        "label_seconds": round(label_seconds, 1),
+        "train_seconds": round(trained.elapsed_s, 1),
+        "settings": asdict(cfg),
+    }
+    recipe = {**meta.recipe, "adapt": record}
+    metrics = {**meta.metrics, **{f"holdout_{k}": v for k, v in after.items()}}
+    model = _model_with(state, meta)
+    final = replace(meta, recipe=recipe, metrics=metrics, created="", sha256="")
+    save_weights(out, model, final)
+    return AdaptResult(
+        out,
+        len(kept),
+        train_labels.frames,
+        held_labels.frames,
+        skipped,
+        before,
+        after,
+        label_seconds,
+        trained.elapsed_s,
+    )
+
+
+def _model_with(state: dict[str, torch.Tensor], meta: WeightsMeta) -> torch.nn.Module:
+    from models.net import build_model
+
+    model = build_model(meta.variant, attention=meta.attention, input_size=meta.input_size)
+    model.load_state_dict(state)
+    return model

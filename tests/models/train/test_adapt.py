@@ -1,0 +1,134 @@
+"""``occupancy adapt``: frames -> teacher labels -> fine-tuned weights with the adaptation in their metadata."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "teacher"))
+
+from teacher_support import person_in_fisheye
+
+from models.train.adapt import distinct_frames, split_holdout
+from models.weights import WeightsMeta, load_weights, save_weights
+from service.cli import main
+
+
+@pytest.fixture(scope="module")
+def camera(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A folder of frames from one 'camera': a person walking round, each frame twice (duplicates)."""
+    folder = tmp_path_factory.mktemp("camera")
+    for i, theta in enumerate(range(0, 360, 45)):
+        frame = person_in_fisheye(float(theta), size=384)[0]
+        cv2.imwrite(str(folder / f"f{2 * i:02d}.png"), frame)
+        cv2.imwrite(str(folder / f"f{2 * i + 1:02d}.png"), frame)  # a near-duplicate
+    return folder
+
+
+@pytest.fixture(scope="module")
+def tiny_init(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from models.net import build_model
+
+    torch.manual_seed(0)
+    model = build_model("sarm-tiny", input_size=128).eval()
+    path = tmp_path_factory.mktemp("init") / "tiny.pt"
+    save_weights(path, model, WeightsMeta.for_model(model, input_size=128, conf_threshold=0.5))
+    return path
+
+
+def test_distinct_frames_skips_near_duplicates_and_spreads_the_rest() -> None:
+    still = np.zeros((32, 32, 3), np.uint8)
+    frames = [(f"s{i}", still) for i in range(5)] + [
+        (f"m{i}", np.full((32, 32, 3), 20 * i, np.uint8)) for i in range(1, 11)
+    ]
+    kept, skipped = distinct_frames(frames, max_frames=4, min_change=2.0)
+    assert skipped == 4  # the still frames after the first
+    assert len(kept) == 4 and kept[0][0] == "s0" and kept[-1][0] == "m10"
+
+
+def test_holdout_is_spread_and_never_empty() -> None:
+    frames = [(str(i), np.zeros((2, 2, 3), np.uint8)) for i in range(10)]
+    train, held = split_holdout(frames, 0.2)
+    assert [n for n, _ in held] == ["2", "7"] and len(train) == 8
+    train, held = split_holdout(frames[:2], 0.2)
+    assert len(held) == 1 and len(train) == 1
+
+
+def test_adapt_end_to_end_writes_weights_with_the_adaptation_recorded(
+    camera: Path, tiny_init: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "site.pt"
+    argv = [
+        "adapt",
+        "--source",
+        str(camera),
+        "--out",
+        str(out),
+        "--weights",
+        str(tiny_init),
+        "--minutes",
+        "0.05",
+        "--threads",
+        "1",
+        "--holdout",
+        "0.25",
+        "--work",
+        str(tmp_path / "work"),
+        "--no-progress",
+        "--json",
+    ]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["frames"] == 8 and summary["skipped_duplicates"] == 8 and summary["holdout_frames"] == 2
+    _, meta = load_weights(out)  # a valid weights file (checksum checked)
+    assert meta.variant == "sarm-tiny" and meta.input_size == 128
+    record = meta.recipe["adapt"]
+    assert record["sources"] == [str(camera)] and record["init_sha256"]
+    assert record["teacher_people"] >= 6  # the teacher saw the person in most frames
+    assert set(record["before"]) >= {"ap50", "count_mae", "conf"} and set(record["after"]) == set(
+        record["before"]
+    )
+    assert record["after"]["conf"] == pytest.approx(meta.conf_threshold)
+    assert meta.recipe["epochs_done"] < 10_000  # stopped by the time budget, not by the epoch count
+    assert (tmp_path / "work" / "holdout" / "annotations.json").is_file()
+
+    import models
+
+    detector = models.load_detector(out)  # what --weights and model.weights do with it
+    assert len(detector.detect(cv2.imread(str(camera / "f00.png")))) >= 0
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--minutes", "0"], "minutes"),
+        (["--out", "{tmp}/site.onnx"], ".pt"),
+        (["--weights", "{tmp}/none.pt"], "--weights"),
+        (["--holdout", "1.5"], "holdout"),
+    ],
+)
+def test_adapt_bad_input_exits_2(
+    extra: list[str], message: str, camera: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = [
+        "adapt",
+        "--source",
+        str(camera),
+        "--out",
+        str(tmp_path / "o.pt"),
+        *[a.format(tmp=tmp_path) for a in extra],
+    ]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_adapt_missing_source_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["adapt", "--source", str(tmp_path / "nope"), "--out", str(tmp_path / "o.pt")]) == 2
+    assert "no such file or folder" in capsys.readouterr().err
