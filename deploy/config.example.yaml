@@ -12,6 +12,7 @@ cameras:                          # the cameras; ids must be unique
     source: rtsp://viewer:secret@192.168.1.20:554/stream1
     rtsp_transport: tcp           # tcp | udp (tcp survives NAT and packet loss)
     loop: false                   # files and image sequences: start again at the end
+    weights: null                 # this camera's own SARM weights (e.g. from `occupancy adapt`); null: model.weights
     fps: null                     # cap on frames taken per second (null: every frame)
     roi:                          # region of interest in the camera's own pixels (null: all)
       type: circle                # circle: cx, cy, r
@@ -34,7 +35,9 @@ cameras:                          # the cameras; ids must be unique
       points: [[100, 100], [1900, 100], [1900, 1900], [100, 1900]]
 
 model:                            # the detector (SARM rotated-YOLO + ONMS)
-  weights: null                   # a .pt (or .onnx with backend onnxruntime); null: bundled default
+  detector: sarm                  # sarm | teacher (COCO rotate-and-detect: more accurate, ~1 pass/s on 2 cores)
+  weights: null                   # a .pt (or .onnx with backend onnxruntime); null: bundled default;
+                                  # reloaded without a restart when the file changes or on SIGHUP
   variant: null                   # refuse weights of another variant (null: any)
   input_size: null                # square network input, a multiple of 32 (null: the weights' own)
   backend: torch                  # torch | onnxruntime

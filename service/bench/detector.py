@@ -7,11 +7,14 @@ Measured in one process, interleaved run by run so that both see the same machin
   weights; ``detect_no_merge`` the same without box merging (``models.box_merge``), and the boxes
   kept on that frame;
 * ``forward``: the variant's network forward pass alone at the same input size (same backend);
+* ``teacher`` (``--teacher``): the COCO rotate-and-detect teacher's whole ``detect()`` on the same
+  frame (``models.teacher``), the baseline the SARM model must beat on speed;
 * ``reference``: a plain Darknet-53 YOLOv3 with 3 anchors x 6 outputs per level (61.5M parameters,
   the RAPiD size class, written here independently of ``models.net``) forward pass at 608, eager
   PyTorch in inference mode.
 
-Figures are medians over ``--runs`` runs after two warm-up runs; ``ratio`` is reference / detect.
+Figures are medians over ``--runs`` runs after two warm-up runs; ``ratio`` is reference / detect
+(and teacher / detect).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=int, default=10, help="timed runs (median reported)")
     parser.add_argument("--threads", type=int, default=2, help="torch/ONNX Runtime intra-op threads")
     parser.add_argument("--no-reference", action="store_true", help="skip the reference network")
+    parser.add_argument("--teacher", action="store_true", help="also time the COCO rotate-and-detect teacher")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -116,6 +120,11 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     size = detector.input_size
     x = torch.rand(1, 3, size, size)
     reference: Any = None if args.no_reference else _reference_network()
+    teacher: Any = None
+    if args.teacher:
+        from models.teacher import load_teacher
+
+        teacher = load_teacher(threads=args.threads)
     x_ref = torch.rand(1, 3, 608, 608)
 
     def timed(fn: Any) -> float:
@@ -134,17 +143,19 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         finally:
             detector.box_merge = True
 
-    detect_s, plain_s, forward_s, ref_s = [], [], [], []
+    detect_s, plain_s, forward_s, ref_s, teacher_s = [], [], [], [], []
     for i in range(args.runs + 2):
         d = timed(lambda: detector.detect(frame))
         p = timed(detect_plain)
         f = timed(lambda: detector.backend(x))
         r = timed(ref_forward) if reference is not None else float("nan")
+        t = timed(lambda: teacher.detect(frame)) if teacher is not None else float("nan")
         if i >= 2:
             detect_s.append(d)
             plain_s.append(p)
             forward_s.append(f)
             ref_s.append(r)
+            teacher_s.append(t)
     result: dict[str, Any] = {
         "variant": variant,
         "backend": args.backend,
@@ -158,6 +169,13 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "boxes": len(detector.detect(frame)),
         "forward_ms": 1e3 * statistics.median(forward_s),
     }
+    if teacher is not None:
+        teacher_ms = 1e3 * statistics.median(teacher_s)
+        result.update(
+            teacher_detect_ms=teacher_ms,
+            teacher_boxes=len(teacher.detect(frame)),
+            speedup_detect_vs_teacher=teacher_ms / result["detect_ms"],
+        )
     if reference is not None:
         ref_ms = 1e3 * statistics.median(ref_s)
         result.update(
@@ -188,6 +206,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"  whole detect():        {result['detect_ms']:8.1f} ms ({result['boxes']} boxes)")
     print(f"  without box merging:   {result['detect_no_merge_ms']:8.1f} ms")
     print(f"  forward only:          {result['forward_ms']:8.1f} ms")
+    if "teacher_detect_ms" in result:
+        print(f"  teacher detect():      {result['teacher_detect_ms']:8.1f} ms ({result['teacher_boxes']} boxes)")
+        print(f"  teacher / detect():    {result['speedup_detect_vs_teacher']:8.2f}x")
     if "reference_forward_ms" in result:
         print(
             f"  reference forward 608: {result['reference_forward_ms']:8.1f} ms "

@@ -35,7 +35,8 @@ def real_dt(real_gt_path: Path, tmp_path: Path) -> Path:
 def test_json_summary_is_the_last_line(
     real_gt_path: Path, real_dt: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert main(["eval", "--gt", str(real_gt_path), "--dt", str(real_dt), "--json", "--per-image"]) == 0
+    argv = ["eval", "--gt", str(real_gt_path), "--dt", str(real_dt), "--json", "--per-image"]
+    assert main([*argv, "--conf", "0.3"]) == 0
     doc = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     for key in (
         "ap",
@@ -60,6 +61,10 @@ def test_json_summary_is_the_last_line(
     assert doc["per_image"] == [
         {"image_id": "ytb_000001", "gt": 89, "count": 81, "error": -8, "tp": 80, "fp": 1, "fn": 9}
     ]
+    # without --conf every detection in the file counts: `occupancy detect` applied its threshold already
+    assert main(argv) == 0
+    plain = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert plain["per_image"][0]["count"] == 82 and plain["fp"] == 2
 
 
 def test_table_and_plot(

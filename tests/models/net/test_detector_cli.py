@@ -55,7 +55,7 @@ def test_detector_cli_counts_the_overfitted_scene(overfitted_tiny, tmp_path: Pat
     image = tmp_path / "b.jpg"
     cv2.imwrite(str(image), draw_scene(SCENE_BOXES[1]), [cv2.IMWRITE_JPEG_QUALITY, 95])
     assert main(["detect", str(image), "--weights", str(path)]) == 0
-    assert capsys.readouterr().out.strip() == f"{image}: 3 people"
+    assert capsys.readouterr().out.strip() == f"{image.stem}: 3 people"
 
 
 def test_detector_cli_unreadable_image_exits_2(weights: Path, tmp_path: Path, capsys) -> None:
@@ -120,3 +120,11 @@ def test_detector_bench_runs_and_reports_json(capsys: pytest.CaptureFixture[str]
     assert result["detect_ms"] > 0 and result["forward_ms"] > 0 and result["detect_no_merge_ms"] > 0
     assert isinstance(result["boxes"], int)
     assert main(["bench", "detector", "--input-size", "100"]) == 2
+
+
+def test_detector_bench_times_the_teacher_in_the_same_loop(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["bench", "detector", "--variant", "sarm-tiny", "--input-size", "128", "--runs", "1", "--no-reference"]
+    assert main([*argv, "--teacher", "--threads", "1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["speedup_detect_vs_teacher"] == pytest.approx(result["teacher_detect_ms"] / result["detect_ms"])
+    assert isinstance(result["teacher_boxes"], int)
