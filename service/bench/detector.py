@@ -207,7 +207,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"  without box merging:   {result['detect_no_merge_ms']:8.1f} ms")
     print(f"  forward only:          {result['forward_ms']:8.1f} ms")
     if "teacher_detect_ms" in result:
-        print(f"  teacher detect():      {result['teacher_detect_ms']:8.1f} ms ({result['teacher_boxes']} boxes)")
+        print(
+            f"  teacher detect():      {result['teacher_detect_ms']:8.1f} ms ({result['teacher_boxes']} boxes)"
+        )
         print(f"  teacher / detect():    {result['speedup_detect_vs_teacher']:8.2f}x")
     if "reference_forward_ms" in result:
         print(

@@ -20,7 +20,7 @@ import numpy as np
 
 from service.config.model import CameraConfig
 from service.errors import SourceError, UsageError
-from service.sources.kinds import IMAGE_SUFFIXES, SourceKind, is_live, source_kind
+from service.sources.kinds import SourceKind, is_live, list_images, source_kind
 from service.sources.redact import redact_url
 from service.sources.streams import open_stream
 
@@ -38,17 +38,15 @@ class FrameInput:
 
 
 def check_inputs(sources: Sequence[str]) -> list[FrameInput]:
-    """Each input classified and checked to exist; ``UsageError`` for the first bad one."""
+    """Each input classified and checked to exist; ``UsageError`` for the first bad one. A folder's
+    or glob's images are taken in natural order (``natural_key``), as a camera wrote them."""
     out = []
     for source in sources:
         kind = source_kind(source)
         if kind is SourceKind.IMAGES:
             if not glob.has_magic(source) and not Path(source).exists():
                 raise UsageError(f"{source}: no such file or folder")
-            if Path(source).is_dir():
-                files = sorted(p for p in Path(source).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-            else:
-                files = sorted(Path(p) for p in glob.glob(source) if Path(p).suffix.lower() in IMAGE_SUFFIXES)
+            files = list_images(source)
             if not files:
                 raise UsageError(f"{source}: no image files there")
             out.append(FrameInput(source, kind, tuple(files)))

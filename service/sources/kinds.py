@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import enum
 import glob
+import re
 from pathlib import Path
 
 from service.config.model import CameraConfig
@@ -18,6 +19,20 @@ class SourceKind(enum.StrEnum):
 
 
 IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"})
+
+
+def natural_key(path: Path) -> list[int | str]:
+    """Sort key for image sequences: ``frame_9`` before ``frame_10`` (numbers compared as numbers)."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
+
+
+def list_images(source: str) -> list[Path]:
+    """The image files of a folder, a glob or one file, in ``natural_key`` order."""
+    if Path(source).is_dir():
+        paths = [p for p in Path(source).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES]
+    else:
+        paths = [Path(p) for p in glob.glob(source) if Path(p).suffix.lower() in IMAGE_SUFFIXES]
+    return sorted(paths, key=natural_key)
 
 
 def source_kind(source: str) -> SourceKind:

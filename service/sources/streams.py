@@ -8,7 +8,6 @@ source has none). Errors are raised as ``SourceError`` with credentials already 
 
 from __future__ import annotations
 
-import glob
 import logging
 import time
 from collections.abc import Iterator
@@ -20,7 +19,7 @@ import numpy as np
 
 from service.config.model import CameraConfig
 from service.errors import SourceError
-from service.sources.kinds import IMAGE_SUFFIXES, SourceKind, ffmpeg_options, is_hls
+from service.sources.kinds import SourceKind, ffmpeg_options, is_hls, list_images
 from service.sources.redact import redact_text, url_secrets
 
 log = logging.getLogger(__name__)
@@ -173,11 +172,7 @@ class ImageStream:
         self.fps = camera.fps or default_fps
         self.bad_frames = 0  # image sequences play at camera.fps (default 10 per second)
         source = camera.source
-        if Path(source).is_dir():
-            paths = sorted(p for p in Path(source).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-        else:
-            paths = sorted(Path(p) for p in glob.glob(source))
-            paths = [p for p in paths if p.suffix.lower() in IMAGE_SUFFIXES]
+        paths = list_images(source)
         if not paths:
             raise SourceError(f"no image files match {source}")
         self.paths = paths

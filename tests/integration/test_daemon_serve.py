@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import sqlite3
 import subprocess
@@ -350,3 +351,25 @@ def test_under_systemd_it_notifies_ready_and_pings_the_watchdog_while_healthy(
     finally:
         served.stop()
         sock.close()
+
+
+def test_sighup_reloads_the_weights_file_without_a_restart(media: dict[str, Path], tmp_path: Path) -> None:
+    weights = tmp_path / "site.pt"
+    shutil.copy(media["weights"], weights)  # 16 boxes a frame
+    config = write_config(tmp_path / "d.yaml", media["clip"], weights, tmp_path / "data", flush=1)
+    served = Served(["--config", str(config)], tmp_path)
+    try:
+        served.wait_serving()
+        assert served.wait_count("lobby")["count"] == 16
+        other = dm.make_constant_weights(tmp_path / "other.pt", level=1)
+        shutil.copyfile(other, weights)
+        os.utime(weights, (1, 1))  # same size as before; an unchanged-looking file waits for SIGHUP
+        served.proc.send_signal(signal.SIGHUP)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and served.get("/api/v1/cameras/lobby/count").json()["count"] == 16:
+            time.sleep(0.2)
+        count = served.get("/api/v1/cameras/lobby/count").json()["count"]
+        assert count != 16 and served.proc.poll() is None  # new weights, same process
+    finally:
+        served.stop()
+    assert "reloaded the daemon's weights" in served.log.read_text()

@@ -123,8 +123,20 @@ def test_detector_bench_runs_and_reports_json(capsys: pytest.CaptureFixture[str]
 
 
 def test_detector_bench_times_the_teacher_in_the_same_loop(capsys: pytest.CaptureFixture[str]) -> None:
-    argv = ["bench", "detector", "--variant", "sarm-tiny", "--input-size", "128", "--runs", "1", "--no-reference"]
+    argv = [
+        "bench",
+        "detector",
+        "--variant",
+        "sarm-tiny",
+        "--input-size",
+        "128",
+        "--runs",
+        "1",
+        "--no-reference",
+    ]
     assert main([*argv, "--teacher", "--threads", "1", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert result["speedup_detect_vs_teacher"] == pytest.approx(result["teacher_detect_ms"] / result["detect_ms"])
+    assert result["speedup_detect_vs_teacher"] == pytest.approx(
+        result["teacher_detect_ms"] / result["detect_ms"]
+    )
     assert isinstance(result["teacher_boxes"], int)
