@@ -49,27 +49,18 @@ def default_torch_threads() -> int:
 
 def load_configured_detector(config: DaemonConfig, weights: Path | None = None) -> BatchDetector:
     """The detector the ``model`` section names (``models.load_detector`` or ``models.load_teacher``);
-    with ``weights`` (a camera's own file), the SARM model from that file."""
+    with ``weights`` (a camera's own file), the SARM model from that file at its own variant and size."""
     import models
 
     m = config.model
     threads = m.threads or default_torch_threads()
-    if weights is not None:
-        return models.load_detector(
-            weights=weights,
-            device=m.device,
-            backend=m.backend,
-            conf_threshold=m.conf_threshold,
-            nms_threshold=m.nms_threshold,
-            box_merge=m.box_merge,
-            threads=threads,
-        )
-    if m.detector == "teacher":
+    if weights is None and m.detector == "teacher":
         return models.load_teacher(m.conf_threshold, m.nms_threshold, threads=threads, box_merge=m.box_merge)
+    own = weights is not None
     return models.load_detector(
-        weights=m.weights,
-        variant=m.variant,
-        input_size=m.input_size,
+        weights=weights if own else m.weights,
+        variant=None if own else m.variant,
+        input_size=None if own else m.input_size,
         device=m.device,
         backend=m.backend,
         conf_threshold=m.conf_threshold,
@@ -201,7 +192,7 @@ class Daemon:
             return
 
         def load(key: str, path: Path) -> BatchDetector:
-            return load_configured_detector(self.config, path)
+            return load_configured_detector(self.config, path if key else None)
 
         self.weights_watcher = WeightsWatcher(files, load, self.pipeline.detect.swap)
         self.weights_watcher.start()

@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import shutil
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -13,19 +12,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
 
 import daemon_media as dm
+from daemon_fixtures import wait_until
 
 import models
 from service.app import Daemon
 from service.config.model import CameraConfig, DaemonConfig
-
-
-def wait(predicate, timeout: float) -> bool:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return bool(predicate())
 
 
 def _count_with(weights: Path) -> int:
@@ -56,7 +47,7 @@ def test_daemon_swaps_weights_while_streaming(tmp_path: Path) -> None:
         cam, lobby = daemon.hub.get("cam0"), daemon.hub.get("lobby")
         assert cam is not None and lobby is not None and daemon.weights_watcher is not None
         latest = lambda c: c.counts.latest.count if c.counts.latest else None  # noqa: E731
-        assert wait(
+        assert wait_until(
             lambda: latest(cam) == n_first and latest(lobby) == n_second, 30
         )  # a camera's own weights
 
@@ -64,20 +55,20 @@ def test_daemon_swaps_weights_while_streaming(tmp_path: Path) -> None:
         tmp = tmp_path / ".site.pt.tmp"
         shutil.copy(second, tmp)
         os.replace(tmp, live)  # as `occupancy adapt` writes: atomically
-        assert wait(lambda: latest(cam) == n_second, 30), "the new weights were not picked up"
+        assert wait_until(lambda: latest(cam) == n_second, 30), "the new weights were not picked up"
         assert daemon.weights_watcher.reloads == 1
         assert cam.counters.frames_encoded > encoded  # video went on
         runs = cam.counters.detections_run
-        assert wait(lambda: cam.counters.detections_run > runs + 2, 20)  # counts continue
+        assert wait_until(lambda: cam.counters.detections_run > runs + 2, 20)  # counts continue
 
         live.write_bytes(b"not a weights file")
-        assert wait(lambda: daemon.weights_watcher.failures == 1, 30)
+        assert wait_until(lambda: daemon.weights_watcher.failures == 1, 30)
         runs = cam.counters.detections_run
-        assert wait(lambda: cam.counters.detections_run > runs + 2, 20) and latest(cam) == n_second
+        assert wait_until(lambda: cam.counters.detections_run > runs + 2, 20) and latest(cam) == n_second
 
         shutil.copy(first, own)
         os.utime(own, (1, 1))  # the change itself is not seen as one if the clock is coarse
         daemon.reload_weights()  # what SIGHUP does: every file now
-        assert wait(lambda: latest(lobby) == n_first, 30)
+        assert wait_until(lambda: latest(lobby) == n_first, 30)
         assert daemon.weights_watcher.reloads >= 2
         assert np.isfinite(cam.fps_in)

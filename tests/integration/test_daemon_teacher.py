@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import time
 from fractions import Fraction
 from pathlib import Path
 
@@ -12,7 +11,9 @@ import httpx
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "models" / "teacher"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
 
+from daemon_fixtures import wait_until
 from teacher_support import person_in_fisheye
 
 from service.app import Daemon, load_configured_detector
@@ -29,15 +30,6 @@ def _clip(path: Path, frames: int = 20, fps: int = 10) -> Path:
             out.mux(stream.encode(av.VideoFrame.from_ndarray(image, format="bgr24")))
         out.mux(stream.encode())
     return path
-
-
-def wait(predicate, timeout: float) -> bool:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.1)
-    return bool(predicate())
 
 
 def test_config_switch_builds_the_teacher() -> None:
@@ -61,7 +53,7 @@ def test_daemon_counts_with_the_teacher_while_video_keeps_the_camera_rate(tmp_pa
     with Daemon(config) as daemon:
         cam = daemon.hub.get("cam0")
         assert cam is not None
-        assert wait(lambda: cam.counters.detections_run >= 3, 120), "the teacher produced no counts"
+        assert wait_until(lambda: cam.counters.detections_run >= 3, 120), "the teacher produced no counts"
         assert cam.counters.frames_encoded > cam.counters.detections_run  # video is not held to the detector
         body = httpx.get(f"http://127.0.0.1:{daemon.http_port}/api/v1/cameras/cam0/count", timeout=5).json()
         assert body["count"] == 1
