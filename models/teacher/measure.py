@@ -131,7 +131,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--dark", action="store_true", help="darken the frames first (fixed seed)")
     parser.add_argument("--sweep", action="store_true", help="also vary the teacher's parameters")
     parser.add_argument("--json", action="store_true", help="print one JSON object per row")
-    parser.add_argument("--only", metavar="TEXT", help="only the frames whose path contains TEXT (e.g. office)")
+    parser.add_argument(
+        "--only", metavar="TEXT", help="only the frames whose path contains TEXT (e.g. office)"
+    )
     args = parser.parse_args(argv)
     frames = [f for f in real_frames(args.real) if args.only is None or args.only in str(f.image)]
     if not frames:

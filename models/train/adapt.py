@@ -24,7 +24,7 @@ import time
 from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import cv2
 import numpy as np
@@ -34,6 +34,7 @@ from models.errors import DataError
 from models.weights import WeightsMeta, load_weights, save_weights
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 FREEZE_BLOCKS = {"sarm-nanodet": 6, "sarm-mobilenetv2": 4}
 """Backbone blocks kept fixed while adapting: the pretrained features stay; 0 for other variants."""
@@ -102,14 +103,15 @@ def _thumbnail(image: np.ndarray) -> np.ndarray:
 
 def distinct_frames(
     frames: Iterable[tuple[str, np.ndarray]], *, max_frames: int, min_change: float
-) -> tuple[list[tuple[str, np.ndarray]], int]:
+) -> tuple[list[tuple[str, bytes]], int]:
     """The frames that differ from the last one kept, at most ``max_frames`` of them spread evenly
-    over the input; and how many near-duplicates were skipped. Frames are ``(name, [H, W, 3] uint8 BGR)``.
+    over the input, as JPEG bytes (a camera's frames at 2048x2048 would otherwise hold gigabytes);
+    and how many near-duplicates were skipped. Frames are ``(name, [H, W, 3] uint8 BGR)``.
 
     To bound memory, once ``2 * max_frames`` distinct frames are held every second one is dropped and
     only every second later one is considered (the spread stays even).
     """
-    kept: list[tuple[str, np.ndarray]] = []
+    kept: list[tuple[str, bytes]] = []
     last: np.ndarray | None = None
     skipped = 0
     stride, seen = 1, 0
@@ -122,7 +124,10 @@ def distinct_frames(
         seen += 1
         if (seen - 1) % stride:
             continue
-        kept.append((name, image))
+        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 95])
+        if not ok:
+            raise DataError(name, "", "cannot encode the frame")
+        kept.append((name, jpeg.tobytes()))
         if len(kept) >= 2 * max_frames:
             kept = kept[::2]
             stride *= 2
@@ -132,9 +137,16 @@ def distinct_frames(
     return kept, skipped
 
 
-def split_holdout(
-    frames: list[tuple[str, np.ndarray]], share: float
-) -> tuple[list[tuple[str, np.ndarray]], list[tuple[str, np.ndarray]]]:
+def decoded(frames: Iterable[tuple[str, bytes]]) -> Iterator[tuple[str, np.ndarray]]:
+    """``(name, JPEG bytes)`` -> ``(name, [H, W, 3] uint8 BGR)``, one at a time."""
+    for name, jpeg in frames:
+        image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+        if image is None:
+            raise DataError(name, "", "cannot decode the frame")
+        yield name, image
+
+
+def split_holdout(frames: list[T], share: float) -> tuple[list[T], list[T]]:
     """``(train, held)``: every ``round(1/share)``-th frame held back (spread over time), at least one."""
     if len(frames) < 2:
         raise DataError("adapt", "frames", f"need at least 2 distinct frames, got {len(frames)}")
@@ -196,8 +208,8 @@ def adapt(
     teacher = load_teacher(conf_threshold=cfg.floor, threads=cfg.threads)
     started = time.monotonic()
 
-    def bar(items: list[tuple[str, np.ndarray]], what: str) -> Iterator[tuple[str, np.ndarray]]:
-        return iter(tqdm(items, desc=f"labelling {what}", unit="frame", disable=not progress))
+    def bar(items: list[tuple[str, bytes]], what: str) -> Iterator[tuple[str, np.ndarray]]:
+        return decoded(tqdm(items, desc=f"labelling {what}", unit="frame", disable=not progress))
 
     train_labels = label_frames(
         teacher, bar(train_frames, "training frames"), work / "train", conf=conf, floor=cfg.floor
