@@ -101,6 +101,9 @@ class NanoDet:
         if threads:
             options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
+        # no busy-waiting between calls: spinning threads would take the cores the daemon's decode
+        # and encode threads (and the SARM model) need
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
         self.input_name = self.session.get_inputs()[0].name
         self.min_score, self.nms_iou, self.batch = min_score, nms_iou, max(1, batch)

@@ -2,7 +2,8 @@
 
 Takes frames from a camera URL (``--frames`` frames, ``--interval`` seconds apart), video files
 (every ``--every``-th frame), image folders or globs; skips near-duplicates; labels them with the
-fisheye teacher; fine-tunes the SARM weights (``--weights``, the shipped ones by default) within
+fisheye teacher; fine-tunes the SARM weights (``--weights``; by default the shipped COCO-pretrained
+``models/weights/sarm-nanodet-v1.pt``, which adapts furthest: README, "Accuracy on real frames") within
 ``--minutes``; reports the agreement with the teacher on held-back frames before and after; and
 writes a weights file, with the calibrated counting threshold and all of this in its metadata, that
 ``--weights`` and ``model.weights`` accept (``models.train.adapt``). Bad input exits 2 before any
@@ -24,7 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--source", nargs="+", required=True, metavar="URL_OR_PATH", help="camera URL, video, folder or glob"
     )
     parser.add_argument("--out", required=True, metavar="WEIGHTS.pt", help="weights file to write")
-    parser.add_argument("--weights", metavar="INIT", help="weights to start from (default: the bundled ones)")
+    parser.add_argument(
+        "--weights", metavar="INIT", help="weights to start from (default: the bundled sarm-nanodet-v1.pt)"
+    )
     parser.add_argument("--minutes", type=float, default=30.0, help="fine-tuning budget in minutes (30)")
     parser.add_argument("--max-frames", type=int, default=200, help="distinct frames kept at most (200)")
     parser.add_argument("--every", type=int, default=1, help="videos: consider every N-th frame (1)")
@@ -49,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from models.detector import DEFAULT_WEIGHTS
     from models.errors import WeightsError
-    from models.train.adapt import AdaptConfig, adapt
+    from models.train.adapt import ADAPT_INIT, AdaptConfig, adapt
     from models.weights import load_weights
     from service.cli.frames import check_inputs, iter_frames
     from service.errors import UsageError
@@ -60,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {out}: expected a .pt weights file name")
     if not out.resolve().parent.is_dir():
         raise UsageError(f"--out {out}: folder does not exist")
-    init = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
+    init = Path(args.weights) if args.weights else (ADAPT_INIT if ADAPT_INIT.is_file() else DEFAULT_WEIGHTS)
     try:
         load_weights(init)
     except WeightsError as err:
