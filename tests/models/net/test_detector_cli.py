@@ -113,30 +113,17 @@ def test_detector_bench_runs_and_reports_json(capsys: pytest.CaptureFixture[str]
         "--runs",
         "1",
         "--no-reference",
+        "--teacher",
+        "--threads",
+        "1",
     ]
     assert main([*args, "--json"]) == 0
-    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert result["variant"] == "sarm-tiny" and result["input_size"] == 128 and result["frame"] == "2048x2048"
-    assert result["detect_ms"] > 0 and result["forward_ms"] > 0 and result["detect_no_merge_ms"] > 0
-    assert isinstance(result["boxes"], int)
-    assert main(["bench", "detector", "--input-size", "100"]) == 2
-
-
-def test_detector_bench_times_the_teacher_in_the_same_loop(capsys: pytest.CaptureFixture[str]) -> None:
-    argv = [
-        "bench",
-        "detector",
-        "--variant",
-        "sarm-tiny",
-        "--input-size",
-        "128",
-        "--runs",
-        "1",
-        "--no-reference",
-    ]
-    assert main([*argv, "--teacher", "--threads", "1", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["speedup_detect_vs_teacher"] == pytest.approx(
         result["teacher_detect_ms"] / result["detect_ms"]
     )
     assert isinstance(result["teacher_boxes"], int)
+    assert result["variant"] == "sarm-tiny" and result["input_size"] == 128 and result["frame"] == "2048x2048"
+    assert result["detect_ms"] > 0 and result["forward_ms"] > 0 and result["detect_no_merge_ms"] > 0
+    assert isinstance(result["boxes"], int)
+    assert main(["bench", "detector", "--input-size", "100"]) == 2
