@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -116,5 +117,8 @@ def oracle_ap(precision: np.ndarray) -> tuple[float, float, float]:
 @pytest.fixture
 def real_gt_path() -> Path:
     path = REAL_DIR / "ytb_000001.json"
-    assert path.is_file(), f"the real data is missing: {path}"
+    if not path.is_file():
+        if os.environ.get("CI"):  # CI has ../shared: a missing file there is a failure, not a skip
+            pytest.fail(f"the real data is missing: {path}")
+        pytest.skip(f"the real frames are missing ({path}: a user's clone has no ../shared)")
     return path
