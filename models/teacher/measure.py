@@ -26,6 +26,7 @@ import numpy as np
 
 from models.data.formats import Dataset, DetectionRecord, load_dataset
 from models.eval import evaluate
+from models.teacher.teacher import FisheyeTeacher, TeacherConfig
 
 AP_FLOOR = 0.05
 """Score floor of the boxes that enter AP."""
@@ -140,14 +141,13 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"{args.real}: no labelled real frames there (it needs ../shared/data/real)")
 
     from models.detector import load_detector
-    from models.teacher.teacher import FisheyeTeacher, TeacherConfig
 
     rows: list[tuple[str, Any, float]] = []
     for name in args.detector:
         if name == "teacher":
-            rows.append(_teacher_row("teacher", FisheyeTeacher, TeacherConfig()))
+            rows.append(_teacher_row("teacher", TeacherConfig()))
             if args.sweep:
-                rows += _sweep(FisheyeTeacher, TeacherConfig)
+                rows += _sweep()
         else:
             sarm = load_detector(args.weights, input_size=args.input_size)
             conf = sarm.conf_threshold
@@ -166,8 +166,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{label} conf {conf:.2f} | " + " | ".join(cells), flush=True)
 
 
-def _sweep(teacher_cls: Any, config_cls: Any) -> list[tuple[str, Any, float]]:
-    base = config_cls()
+def _sweep() -> list[tuple[str, Any, float]]:
+    base = TeacherConfig()
     trials: list[dict[str, Any]] = [
         {"rotations": 16},
         {"rotations": 32},
@@ -186,15 +186,15 @@ def _sweep(teacher_cls: Any, config_cls: Any) -> list[tuple[str, Any, float]]:
         {"conf_threshold": 0.4},
     ]
     return [
-        _teacher_row("teacher " + " ".join(f"{k}={v}" for k, v in t.items()), teacher_cls, replace(base, **t))
+        _teacher_row("teacher " + " ".join(f"{k}={v}" for k, v in t.items()), replace(base, **t))
         for t in trials
     ]
 
 
-def _teacher_row(label: str, teacher_cls: Any, config: Any) -> tuple[str, Any, float]:
+def _teacher_row(label: str, config: TeacherConfig) -> tuple[str, Any, float]:
     """A teacher that keeps boxes down to ``AP_FLOOR``, counted at ``config.conf_threshold``."""
     floor = replace(config, conf_threshold=AP_FLOOR, min_score=min(config.min_score, AP_FLOOR))
-    return (label, teacher_cls(floor).detect, config.conf_threshold)
+    return (label, FisheyeTeacher(floor).detect, config.conf_threshold)
 
 
 if __name__ == "__main__":

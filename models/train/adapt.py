@@ -164,12 +164,10 @@ def split_holdout(frames: list[T], share: float) -> tuple[list[T], list[T]]:
 def agreement(weights: Path, holdout_dir: Path, *, conf: float | None = None) -> dict[str, float]:
     """A weights file against the teacher's labels of ``holdout_dir``: ``ap50``, ``ap``, ``count_mae``
     and ``count_bias`` at ``conf`` (the weights' own counting threshold when None)."""
-    from models.net import build_model
     from models.train.validate import ValidationSet, validate
 
     state, meta = load_weights(weights)
-    model = build_model(meta.variant, attention=meta.attention, input_size=meta.input_size)
-    model.load_state_dict(state)
+    model = _model_with(state, meta)
     data = ValidationSet.load(holdout_dir, meta.input_size)
     threshold = meta.conf_threshold if conf is None else conf
     v = validate(model.eval(), data, nms_iou=meta.nms_threshold, conf=threshold)
