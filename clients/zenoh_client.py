@@ -242,6 +242,9 @@ class ZenohOccupancyClient:
         conf.insert_json5("mode", json.dumps(mode))
         if connect:
             conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        # A peer would otherwise listen on every interface (zenoh's default tcp/[::]:0); a viewer
+        # needs no listener reachable from the network.
+        conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"] if mode == "peer" else []))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(scouting)))
         self._pump = _Pump()
         try:

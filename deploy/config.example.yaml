@@ -60,21 +60,41 @@ video:                            # the annotated H.264 stream, one encoder per 
 zenoh:                            # Eclipse Zenoh publishing
   enabled: true
   mode: peer                      # peer | client (of a router) | router
-  listen: []                      # e.g. [tcp/0.0.0.0:7447]
-  connect: []                     # e.g. [tcp/router.local:7447]
+  listen: []                      # empty: loopback only (peer tcp/127.0.0.1:any, router
+                                  # tcp/127.0.0.1:7447); the network only when listed, e.g.
+                                  # [tls/0.0.0.0:7447] (or tcp/0.0.0.0:7447: no encryption, no auth)
+  connect: []                     # e.g. [tcp/router.local:7447] or [tls/router.local:7447]
   scouting: false                 # multicast discovery of peers
   key_prefix: occupancy           # keys: {prefix}/{camera}/count, detections, video, status
   publish_video: true             # H.264 access units on {prefix}/{camera}/video
+  tls: null                       # certificates (PEM) for tls/ endpoints, e.g.
+  #   root_ca_certificate: /etc/occupancy/ca.pem      # trust: to connect to tls/, or check mTLS clients
+  #   listen_certificate: /etc/occupancy/box.pem      # this box's certificate on tls/ listen endpoints
+  #   listen_private_key: /etc/occupancy/box.key
+  #   connect_certificate: null                       # this box's client certificate (mutual TLS)
+  #   connect_private_key: null
+  #   enable_mtls: false                              # true: only clients with a CA-signed certificate
+  #   verify_name_on_connect: true                    # the server certificate must name the host
+  config_file: null               # a zenoh JSON5 file (access_control, transport/auth usrpwd ...)
+                                  # the settings above are applied over (docs/DAEMON.md#zenoh-security)
 
 http:                             # HTTP/WebSocket API and the web pages
   enabled: true
   host: 127.0.0.1                 # 0.0.0.0 for every interface
   port: 8080                      # 0: any free port
-  token: null                     # bearer token for the API (OCCUPANCY_TOKEN overrides)
-  open_health: true               # /api/v1/health without the token
+  token: null                     # bearer token for the API (OCCUPANCY_TOKEN overrides); never printed
+  open_health: true               # /api/v1/health without the token (then only {"status": ok|degraded})
   open_metrics: false             # /metrics without the token
-  cors_origins: []                # allowed browser origins
-  max_video_clients: 32           # concurrent video clients
+  allowed_hosts: []               # Host names served besides localhost, 127.0.0.1, [::1] and the bound
+                                  # address (any IP address when host is 0.0.0.0), e.g.
+                                  # [occupancy.local, "*.site.example"]; others get 421 (DNS
+                                  # rebinding); "*" turns the check off (behind a proxy that checks Host)
+  allowed_origins: []             # browser origins allowed on WebSockets and non-GET requests besides
+                                  # same-origin pages of the allowed hosts, e.g. [https://dash.example]
+  cors_origins: []                # origins of other sites that may read the API (CORS; WebSockets too)
+  max_video_clients: 32           # concurrent video WebSockets (1013 past it); MJPEG: as many again (503)
+  max_event_clients: 256          # concurrent events WebSockets (1013 past it)
+  client_send_timeout_s: 5.0      # a stream client that takes no data this long is closed, its slot freed
   max_body_bytes: 65536           # larger request bodies get 413
   shutdown_timeout_s: 3.0         # grace period for open connections on exit
 

@@ -4,7 +4,9 @@ Boxes are ``[cx, cy, w, h, degrees clockwise]`` in image pixels everywhere (see 
 This package never imports ``service`` or ``clients``.
 
 The public names below are loaded on first use, so ``import models`` stays cheap for tools that need
-only part of the library.
+only part of the library. No submodule is named like a public name: importing ``models.X`` sets the
+package attribute ``X`` to that module, which would hide a function ``X`` exported here (hence
+``models.iou`` for ``rotated_iou`` and ``models.nms`` for ``onms``).
 """
 
 from __future__ import annotations
@@ -18,9 +20,9 @@ _EXPORTS: dict[str, str] = {
     "box_corners": "models.boxes",
     "box_area": "models.boxes",
     "normalize_angle": "models.boxes",
-    "rotated_iou": "models.rotated_iou",
-    "rotated_iou_pairs": "models.rotated_iou",
-    "onms": "models.onms",
+    "rotated_iou": "models.iou",
+    "rotated_iou_pairs": "models.iou",
+    "onms": "models.nms",
     "DataError": "models.errors",
     "WeightsError": "models.errors",
     "load_detector": "models.detector",
@@ -96,11 +98,11 @@ if TYPE_CHECKING:
     from models.errors import DataError, WeightsError
     from models.eval import evaluate, plot_pr
     from models.export import export_model
+    from models.iou import rotated_iou, rotated_iou_pairs
     from models.loss import RotatedYoloLoss
     from models.net import RotatedYolo, build_model
-    from models.onms import onms
+    from models.nms import onms
     from models.preprocess import Letterbox, letterbox
-    from models.rotated_iou import rotated_iou, rotated_iou_pairs
     from models.synth import SceneRenderer, render_dataset
     from models.teacher import FisheyeTeacher, load_teacher
     from models.train import TrainConfig

@@ -1,6 +1,6 @@
 """Box merging after ONMS: each kept box refitted as the weighted mean of the candidates it suppressed.
 
-ONMS (``models.onms``, the thesis's Algorithm 1) keeps the best-scoring box of each cluster and
+ONMS (``models.nms``, the thesis's Algorithm 1) keeps the best-scoring box of each cluster and
 drops the rest, although the dropped candidates, from neighbouring cells, anchors and levels, carry
 independent estimates of the same person. Averaging them (YOLOv5's "merge NMS", weighted boxes
 fusion) tightens the fit without changing which people are found: the kept set, its order and its
@@ -21,8 +21,8 @@ from __future__ import annotations
 import torch
 
 from models.boxes import normalize_angle
-from models.onms import onms
-from models.rotated_iou import rotated_iou
+from models.iou import rotated_iou
+from models.nms import onms
 
 
 @torch.no_grad()
@@ -34,7 +34,7 @@ def merge_boxes(
     Args:
         boxes: ``[N, 5]`` candidates ``[cx, cy, w, h, degrees clockwise]`` (pixels), ONMS's input.
         scores: ``[N]`` their confidences.
-        keep: ``[K]`` long indices of the boxes ONMS kept (``models.onms.onms``'s output).
+        keep: ``[K]`` long indices of the boxes ONMS kept (``models.nms.onms``'s output).
         iou_threshold: a candidate takes part when its IoU with its kept box is at least this.
 
     Returns:

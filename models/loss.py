@@ -32,7 +32,7 @@ from torch import Tensor, nn
 from torch.nn import functional as F
 
 from models.decode import Assignment, assign, assign_by_ratio, decode_level, decode_slots, encode
-from models.rotated_iou import rotated_iou, rotated_iou_pairs
+from models.iou import rotated_iou, rotated_iou_pairs
 
 ANGLE_LOSSES = ("l1", "smooth_l1")
 CONF_TARGETS = ("one", "iou")

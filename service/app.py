@@ -20,12 +20,14 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from pydantic import SecretStr
+
 from service.config.model import DaemonConfig
-from service.errors import OccupancyError, StoreError, UsageError
+from service.errors import OccupancyError, UsageError
 from service.hub import Hub
 from service.pipeline import BatchDetector, Pipeline
 from service.reload import WeightsWatcher
-from service.sources import SourceReader, StallWatchdog, redact_url
+from service.sources import Backoff, SourceReader, StallWatchdog, redact_url
 from service.store import HistoryStore
 from service.systemd_notify import SystemdNotifier
 from service.types import CameraInfo, CameraState
@@ -33,9 +35,12 @@ from service.types import CameraInfo, CameraState
 log = logging.getLogger(__name__)
 
 STOP_BUDGET_S = 4.0
+"""``stop()`` returns within about this many seconds (SIGTERM must end the process within 5 s)."""
 HEALTHY_COUNT_AGE_S = 60.0
 """A streaming camera without a count for this long makes the daemon unhealthy (watchdog)."""
-"""``stop()`` returns within about this many seconds (SIGTERM must end the process within 5 s)."""
+STORE_RETRY_MIN_S, STORE_RETRY_MAX_S = 1.0, 10.0
+"""Delays between tries to open a history database that could not be opened at start (a full or
+read-only data dir): from 1 s doubling to 10 s, so history is back within about 10 s of the fix."""
 
 
 def default_torch_threads() -> int:
@@ -104,8 +109,9 @@ class _Part:
 class Daemon:
     """The whole daemon in-process (for ``occupancy serve``, ``occupancy demo`` and tests).
 
-    Attributes after ``start()``: ``hub`` (live state), ``store`` (history; None when disabled or
-    when the database could not be opened: ``hub.degraded["store"]`` says why), ``pipeline``,
+    Attributes after ``start()``: ``hub`` (live state), ``store`` (history; None when disabled; when
+    the database cannot be opened it retries in the background and ``hub.degraded["store"]`` says
+    why until it opens), ``pipeline``,
     ``readers`` (one ``SourceReader`` per camera), ``http_port`` (the bound port, None without HTTP),
     ``zenoh`` (the publisher, None when disabled or not installed).
     """
@@ -133,8 +139,8 @@ class Daemon:
     # -- start --------------------------------------------------------------------------------
     def start(self) -> Daemon:
         cfg = self.config
-        if cfg.http.token is None and os.environ.get("OCCUPANCY_TOKEN"):
-            cfg.http.token = os.environ["OCCUPANCY_TOKEN"]
+        if cfg.http.token is None and os.environ.get("OCCUPANCY_TOKEN", "").strip():
+            cfg.http.token = SecretStr(os.environ["OCCUPANCY_TOKEN"].strip())  # never printed
         detector = self._detector or load_configured_detector(cfg)
         own = {c.id: load_configured_detector(cfg, c.weights) for c in self.cameras if c.weights is not None}
         self._start_store()
@@ -207,17 +213,14 @@ class Daemon:
         store_cfg = self.config.store
         if not store_cfg.enabled:
             return
-        try:
-            self.store = HistoryStore(
-                self.config.data_dir,
-                retention_days=store_cfg.retention_days,
-                flush_interval_s=store_cfg.flush_interval_s,
-                on_degraded=self._store_degraded,
-            )
-        except StoreError as err:
-            log.error("%s; running without history", err)
-            self.hub.degraded["store"] = str(err)
-            return
+        self.store = HistoryStore(
+            self.config.data_dir,
+            retention_days=store_cfg.retention_days,
+            flush_interval_s=store_cfg.flush_interval_s,
+            on_degraded=self._store_degraded,
+            open_retry=Backoff(STORE_RETRY_MIN_S, STORE_RETRY_MAX_S).next,
+        )
+        # not opened: the store has logged why, health says so, its writer retries in the background
         self.store.start()
         self._parts.append(_Part("store", self.store.close))
 
@@ -324,6 +327,19 @@ class Daemon:
                 return False
         return True
 
+    def status_line(self) -> str:
+        """One line for ``sd_notify`` ``STATUS=``: cameras, the Zenoh link, degraded parts."""
+        parts = [f"serving {len(self.cameras)} camera(s)"]
+        link = self.hub.zenoh_link
+        if link is not None:
+            parts.append(
+                f"zenoh {'up' if link.up else 'down'} ({link.routers} router(s), {link.peers} peer(s))"
+            )
+        degraded = dict(self.hub.degraded)
+        if degraded:
+            parts.append("degraded: " + "; ".join(f"{part}: {why}" for part, why in sorted(degraded.items())))
+        return ", ".join(parts)
+
     def __enter__(self) -> Daemon:
         return self.start()
 
@@ -350,7 +366,7 @@ def run_until_signal(daemon: Daemon, *, on_started: Any = None) -> int:
         if on_started is not None:
             on_started(daemon)
         while not wake.wait(1.0):
-            pass
+            notifier.status(daemon.status_line())  # degraded parts, the Zenoh link: sent when changed
         log.info("signal %s: stopping", signal.Signals(received[0]).name if received else "?")
     finally:
         notifier.stop()

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Generic, TypeVar
@@ -28,6 +30,7 @@ from service.types import (
     CountSnapshot,
     VideoFormat,
     VideoSample,
+    ZenohLink,
 )
 
 log = logging.getLogger(__name__)
@@ -86,6 +89,60 @@ class Topic(Generic[T]):
             log.exception("listener of %s failed (contained)", self.name)
 
 
+RATE_WINDOW_S = 5.0
+"""Seconds over which ``fps_in`` and ``detect_hz`` count events."""
+
+
+class RateMeter:
+    """Events per second over a sliding window of ``window_s`` seconds; thread-safe.
+
+    ``tick(now)`` records an event at ``now`` (``time.monotonic()`` seconds); ``rate(now)`` counts
+    the events in ``(now - window_s, now]`` and divides by ``window_s`` once the meter has run that
+    long (before that: the events after the first one over the time since it). So one late frame
+    followed by an early one moves the rate by at most one event per window, where an average of
+    ``1 / gap`` jumps (a 5 ms gap after a late frame reads as 200 fps); when events stop, the rate
+    falls to 0 within ``window_s``.
+    """
+
+    def __init__(self, window_s: float = RATE_WINDOW_S, max_events: int = 10_000) -> None:
+        if window_s <= 0:
+            raise ValueError("window_s must be positive")
+        self.window_s = window_s
+        self._times: deque[float] = deque(maxlen=max_events)
+        self._first: float | None = None
+        self._lock = threading.Lock()
+        self.events = 0
+        """Events recorded since the start (never reset)."""
+
+    def tick(self, now: float | None = None) -> None:
+        """Record one event at ``now`` (default ``time.monotonic()``)."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            if self._first is None:
+                self._first = now
+            self._times.append(now)
+            self.events += 1
+            self._expire(now)
+
+    def rate(self, now: float | None = None) -> float:
+        """Events per second at ``now`` (default ``time.monotonic()``); 0.0 before two events."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            self._expire(now)
+            if self._first is None or not self._times:
+                return 0.0
+            if now - self._first >= self.window_s:
+                return len(self._times) / self.window_s
+            if len(self._times) < 2 or self._times[-1] <= self._first:
+                return 0.0
+            return (len(self._times) - 1) / (self._times[-1] - self._first)
+
+    def _expire(self, now: float) -> None:
+        times, start = self._times, now - self.window_s
+        while times and times[0] <= start:
+            times.popleft()
+
+
 @dataclass
 class CameraCounters:
     """Monotonic counters per camera, read by ``/metrics`` (written by the pipeline's threads)."""
@@ -111,10 +168,10 @@ class CameraHub:
     latest_frame: np.ndarray | None = None
     """The latest annotated output frame, ``[H, W, 3]`` uint8 BGR (replaced, never mutated)."""
     latest_frame_index: int = -1
-    fps_in: float = 0.0
-    """Measured source frame rate (frames per second, smoothed)."""
-    detect_hz: float = 0.0
-    """Measured detection rate on this camera (passes per second, smoothed)."""
+    frame_rate: RateMeter = field(default_factory=RateMeter)
+    """Source frames handed on (the reader ticks it once per frame)."""
+    detect_rate: RateMeter = field(default_factory=RateMeter)
+    """Detection passes on this camera (the detection worker ticks it once per pass)."""
 
     def __post_init__(self) -> None:
         cam = self.info.id
@@ -122,6 +179,16 @@ class CameraHub:
         self.status = Topic(f"{cam}/status")
         self.video = Topic(f"{cam}/video")
         self.status.publish(CameraStatus(cam, CameraState.STARTING, timestamp=0.0))
+
+    @property
+    def fps_in(self) -> float:
+        """Source frames per second over the last ``RATE_WINDOW_S`` seconds (see :class:`RateMeter`)."""
+        return self.frame_rate.rate()
+
+    @property
+    def detect_hz(self) -> float:
+        """Detection passes per second on this camera over the last ``RATE_WINDOW_S`` seconds."""
+        return self.detect_rate.rate()
 
     @property
     def state(self) -> CameraState:
@@ -140,6 +207,8 @@ class Hub:
         self._cameras: dict[CameraId, CameraHub] = {c.id: CameraHub(c) for c in cameras}
         self.degraded: dict[str, str] = {}
         """Parts that are not working fully, ``{"store": "disk full: ..."}``; empty when healthy."""
+        self.zenoh_link: ZenohLink | None = None
+        """The Zenoh publisher's link (set by it; None while Zenoh is off or not started)."""
 
     def __contains__(self, camera: object) -> bool:
         return camera in self._cameras

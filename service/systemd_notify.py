@@ -58,8 +58,18 @@ class SystemdNotifier:
         self.missed = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._status: str | None = None
+
+    def status(self, text: str) -> bool:
+        """Send ``STATUS=text`` (what ``systemctl status`` shows) when it differs from the last one;
+        True when sent."""
+        if text == self._status:
+            return False
+        self._status = text
+        return notify(f"STATUS={text}", environ=self.environ)
 
     def start(self, status: str = "serving") -> None:
+        self._status = status
         notify(f"READY=1\nSTATUS={status}", environ=self.environ)
         interval = watchdog_interval(environ=self.environ)
         if interval is None or self._thread is not None:

@@ -45,6 +45,15 @@ def parse_time(name: str, text: str) -> float:
     return seconds
 
 
+def people_count(smoothed: float) -> int:
+    """The headline number shown for a camera: the smoothed count rounded half up (``9.5`` -> 10).
+
+    The same number is burned into the video and shown big on the web pages (JavaScript's
+    ``Math.round`` of ``smoothed``); the raw count of the latest pass is shown beside it.
+    """
+    return math.floor(smoothed + 0.5) if math.isfinite(smoothed) else 0
+
+
 class CameraState(enum.StrEnum):
     """Life cycle of one camera source."""
 
@@ -191,3 +200,34 @@ class HistoryReader(Protocol):
     ) -> list[HistoryPoint]:
         """Points with ``since <= start < until``; ``step`` seconds per bucket (None: raw rows)."""
         ...
+
+
+@dataclass(frozen=True, slots=True)
+class ZenohLink:
+    """The Zenoh session's link to the network, as health, ``/metrics`` and ``sd_notify`` show it.
+
+    ``endpoints`` are the configured connect endpoints: with some, the link is *up* only while at
+    least one router or peer is connected; without, an open session is enough (nobody is expected).
+    """
+
+    open: bool = False
+    """The session is open (a client-mode session cannot open while no router answers)."""
+    routers: int = 0
+    peers: int = 0
+    endpoints: tuple[str, ...] = ()
+    error: str = ""
+    """Why the session is not open (empty once it is)."""
+
+    @property
+    def up(self) -> bool:
+        return self.open and (not self.endpoints or self.routers + self.peers > 0)
+
+    @property
+    def problem(self) -> str | None:
+        """One line saying why the link is not up (None while it is)."""
+        if self.up:
+            return None
+        where = ", ".join(self.endpoints) or "the network"
+        if not self.open:
+            return f"session not open, retrying {where}" + (f": {self.error}" if self.error else "")
+        return f"no router or peer connected on {where} (redialling)"

@@ -43,6 +43,17 @@ export function wsUrl(path, params = {}) {
   return url.toString();
 }
 
+/**
+ * The headline number for a count message or camera document: the smoothed count rounded half up,
+ * the same number the daemon burns into the video ("NAME  N people"); the raw `count` when there
+ * is no `smoothed`; null before the first detection pass.
+ */
+export function peopleCount(doc) {
+  if (!doc) return null;
+  if (typeof doc.smoothed === "number" && Number.isFinite(doc.smoothed)) return Math.floor(doc.smoothed + 0.5);
+  return typeof doc.count === "number" ? doc.count : null;
+}
+
 export function cameraPath(id, leaf = "") {
   return `api/v1/cameras/${encodeURIComponent(id)}${leaf ? "/" + leaf : ""}`;
 }

@@ -1,8 +1,9 @@
-// The dashboard ("/"): a card per camera (live count, smoothed count, state, thumbnail, last hour)
-// and the building total. Live updates come from each camera's events WebSocket (CameraFeed),
+// The dashboard ("/"): a card per camera (people: the smoothed count rounded, the number burned
+// into the video; the raw count of the latest pass; state, thumbnail, last hour) and the building
+// total. Live updates come from each camera's events WebSocket (CameraFeed),
 // with HTTP polling while a socket is down.
 
-import { ApiError, apiUrl, cameraPath, getJson } from "./api.js";
+import { ApiError, apiUrl, cameraPath, getJson, peopleCount } from "./api.js";
 import { CountChart } from "./chart.js";
 import { CameraFeed } from "./events.js";
 
@@ -59,7 +60,7 @@ class Card {
           <span class="count"></span>
           <span class="count-side">
             <span class="unit">people</span>
-            <span class="smoothed">smoothed <b></b></span>
+            <span class="raw" title="boxes counted in the latest detection pass">raw <b></b></span>
           </span>
         </div>
         <canvas class="chart" aria-label="Count over the last hour" role="img"></canvas>
@@ -68,8 +69,8 @@ class Card {
     el.querySelector(".card-name").textContent = cam.name || cam.id;
     this.countEl = el.querySelector(".count");
     this.countEl.dataset.countFor = cam.id;
-    this.smoothedEl = el.querySelector(".smoothed b");
-    this.smoothedEl.dataset.smoothedFor = cam.id;
+    this.rawEl = el.querySelector(".raw b");
+    this.rawEl.dataset.rawFor = cam.id;
     this.stateEl = el.querySelector(".state");
     this.stateEl.dataset.stateFor = cam.id;
     this.img = el.querySelector("img");
@@ -78,11 +79,11 @@ class Card {
     this.thumbTimer = 0;
     this.img.addEventListener("load", () => this._nextThumb());
     this.img.addEventListener("error", () => this._nextThumb());
-    this.setCount(cam.count, cam.smoothed);
+    this.setCount(cam);
     this.setState(cam.state);
     this.feed = new CameraFeed(cam.id, {
       onCount: (m) => {
-        this.setCount(m.count, m.smoothed);
+        this.setCount(m);
         if (typeof m.count === "number") this.chart.addLive(Date.parse(m.timestamp) / 1000 || Date.now() / 1000, m.count);
       },
       onStatus: (m) => this.setState(m.state),
@@ -100,10 +101,11 @@ class Card {
     this.loadHistory();
   }
 
-  setCount(count, smoothed) {
-    this.count = typeof count === "number" ? count : null;
+  /** Big: the smoothed count rounded (the number in the video, summed in the total); small: raw. */
+  setCount(doc) {
+    this.count = peopleCount(doc);
     this.countEl.textContent = fmtCount(this.count);
-    this.smoothedEl.textContent = typeof smoothed === "number" ? smoothed.toFixed(1) : "–";
+    this.rawEl.textContent = typeof doc.count === "number" ? String(doc.count) : "–";
     updateTotal();
   }
 

@@ -4,6 +4,7 @@
 // where state is "live" (WebSocket open), "polling" (WebSocket down, HTTP answers) or "offline".
 
 import {
+  CLOSE_TRY_AGAIN,
   CLOSE_UNAUTHORIZED,
   CLOSE_UNKNOWN_CAMERA,
   askToken,
@@ -110,9 +111,11 @@ export class CameraFeed {
         return;
       }
       this._poll(); // keep the numbers fresh while the socket is down
+      // Too many clients (1013): the open just before it reset the backoff, so wait 3-5 s instead.
+      const delay = event.code === CLOSE_TRY_AGAIN ? 3000 + Math.random() * 2000 : this.delays.next().value;
       this.retryTimer = setTimeout(() => {
         if (!this.stopped && !document.hidden && !this.ws) this._connect();
-      }, this.delays.next().value);
+      }, delay);
     };
   }
 

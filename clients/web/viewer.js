@@ -1,17 +1,18 @@
 // The live viewer ("/view/{id}"): <occupancy-video> on the annotated stream, the live count over it.
 
 import "./occupancy-video.js";
-import { apiUrl, askToken, cameraPath, getJson, wsUrl } from "./api.js";
+import { apiUrl, askToken, cameraPath, getJson, peopleCount, wsUrl } from "./api.js";
 import { CameraFeed } from "./events.js";
 
 const id = decodeURIComponent(location.pathname.replace(/\/+$/, "").split("/").pop() || "");
 const player = document.getElementById("player");
 const stage = document.getElementById("stage");
 const countEl = document.querySelector("[data-count]");
-const smoothedEl = document.querySelector("[data-smoothed]");
+const rawEl = document.querySelector("[data-raw]");
 const stateEl = document.querySelector("[data-state]");
 const nameEl = document.querySelector("[data-camera-name]");
 countEl.dataset.countFor = id;
+rawEl.dataset.rawFor = id;
 nameEl.textContent = id;
 document.title = `${id} · Occupancy`;
 
@@ -39,8 +40,10 @@ window.addEventListener("occupancy-token", setSources);
 
 const feed = new CameraFeed(id, {
   onCount: (m) => {
-    countEl.textContent = typeof m.count === "number" ? String(m.count) : "–";
-    smoothedEl.textContent = typeof m.smoothed === "number" ? m.smoothed.toFixed(1) : "–";
+    // Big: the smoothed count rounded, the number burned into the video; small: the latest raw count.
+    const people = peopleCount(m);
+    countEl.textContent = people === null ? "–" : String(people);
+    rawEl.textContent = typeof m.count === "number" ? String(m.count) : "–";
   },
   onStatus: (m) => {
     cameraState = m.state;

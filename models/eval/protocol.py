@@ -62,7 +62,7 @@ def sort_image(
 def overlaps_pairs(dt: np.ndarray, gt: np.ndarray, crowd: np.ndarray) -> np.ndarray:
     """COCO overlaps of paired rotated boxes ``[K, 5]``, ``[K, 5]``, ``crowd [K]`` -> ``[K]`` float64:
     IoU, or intersection / area(detection) where the ground truth is a crowd."""
-    from models.rotated_iou import rotated_iou_pairs
+    from models.iou import rotated_iou_pairs
 
     if len(dt) == 0:
         return np.zeros(0)

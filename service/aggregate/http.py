@@ -11,13 +11,25 @@ from fastapi import FastAPI
 from fastapi.responses import JSONResponse
 
 from service.aggregate.service import Aggregator
+from service.api.hosts import HostGuardMiddleware, HostPolicy
 from service.errors import OccupancyError
 from service.types import SCHEMA_VERSION, iso_utc
 
 
 def create_app(aggregator: Aggregator) -> FastAPI:
-    """A FastAPI app reading ``aggregator`` (totals are computed per request: always current)."""
+    """A FastAPI app reading ``aggregator`` (totals are computed per request: always current).
+
+    Requests for a ``Host`` that is not one of the server's names (DNS rebinding) are refused, as on
+    the daemon (:mod:`service.api.hosts`; ``http.allowed_hosts``).
+    """
     app = FastAPI(title="occupancy aggregate", version="1", docs_url="/docs")
+    http = aggregator.config.http
+    app.add_middleware(
+        HostGuardMiddleware,
+        policy=HostPolicy.build(
+            bind_host=http.host, allowed_hosts=http.allowed_hosts, allowed_origins=http.allowed_origins
+        ),
+    )
 
     @app.get("/api/v1/health")
     def health() -> dict[str, object]:

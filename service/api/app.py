@@ -14,8 +14,11 @@ from fastapi.staticfiles import StaticFiles
 from service.api.auth import resolve_token
 from service.api.context import ApiContext
 from service.api.deps import Authorized
+from service.api.docs import install_docs
 from service.api.errors import install_error_handlers
+from service.api.hosts import HostGuardMiddleware, HostPolicy
 from service.api.limits import BodyLimitMiddleware
+from service.api.methods import MethodsMiddleware
 from service.api.routes import cameras, health, media, prometheus, streams, web
 from service.api.routes import history as history_routes
 from service.config.model import HttpConfig
@@ -67,14 +70,15 @@ def create_app(
         description=DESCRIPTION,
         lifespan=lifespan,
         openapi_url="/openapi.json",
-        docs_url="/docs",  # the Swagger UI page loads its JS/CSS from a CDN; /openapi.json is self-contained
+        docs_url=None,  # install_docs: the Swagger UI page with its files served here, not from a CDN
         redoc_url=None,
     )
     app.state.api = ctx
     install_error_handlers(app)
+    install_docs(app)
 
     # Without a token the routes are open and the OpenAPI document declares no security scheme.
-    auth = [Authorized] if ctx.token else []
+    auth = [Authorized] if ctx.token is not None else []
     app.include_router(health.router, dependencies=[] if config.open_health else auth)
     app.include_router(cameras.router, dependencies=auth)
     app.include_router(history_routes.router, dependencies=auth)
@@ -85,6 +89,8 @@ def create_app(
     if ctx.web_root is not None:
         app.mount("/static", StaticFiles(directory=ctx.web_root), name="static")
 
+    # Inside CORS (which answers preflights first): HEAD through the GET routes, OPTIONS with Allow.
+    app.add_middleware(MethodsMiddleware)
     if config.cors_origins:
         app.add_middleware(
             CORSMiddleware,
@@ -94,4 +100,17 @@ def create_app(
             max_age=600,
         )
     app.add_middleware(BodyLimitMiddleware, max_bytes=config.max_body_bytes)
+    # Outermost (added last): a request for another Host (DNS rebinding) or a WebSocket or
+    # state-changing request from a foreign page is refused before anything else sees it.
+    app.add_middleware(HostGuardMiddleware, policy=host_policy(config))
     return app
+
+
+def host_policy(config: HttpConfig) -> HostPolicy:
+    """The ``Host``/``Origin`` policy of a server with this HTTP config (see :mod:`service.api.hosts`)."""
+    return HostPolicy.build(
+        bind_host=config.host,
+        allowed_hosts=config.allowed_hosts,
+        allowed_origins=config.allowed_origins,
+        cors_origins=config.cors_origins,
+    )

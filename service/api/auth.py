@@ -1,17 +1,19 @@
 """Optional bearer token for the API: ``Authorization: Bearer <token>`` or ``?token=<token>``.
 
 The token comes from ``OCCUPANCY_TOKEN`` in the environment, else ``HttpConfig.token``; none set means
-the API is open. Comparison is constant-time (:func:`hmac.compare_digest`). HTTP answers 401 with
+the API is open. It is kept as a :class:`~pydantic.SecretStr` (never printed, logged or dumped in
+clear) and compared in constant time (:func:`hmac.compare_digest`) on its value. HTTP answers 401 with
 ``WWW-Authenticate: Bearer``; WebSockets are accepted and closed at once with 1008 so that a browser
-sees the code and reason (a refused handshake only shows it 1006).
+sees the code and reason (a refused handshake only shows it 1006). ``Host`` and ``Origin`` are checked
+before any of this, by :mod:`service.api.hosts`.
 """
 
 from __future__ import annotations
 
 import hmac
 import os
-from urllib.parse import urlsplit
 
+from pydantic import SecretStr
 from starlette.requests import HTTPConnection
 
 from service.config.model import HttpConfig
@@ -19,12 +21,16 @@ from service.config.model import HttpConfig
 TOKEN_ENV = "OCCUPANCY_TOKEN"
 
 
-def resolve_token(config: HttpConfig) -> str | None:
+def resolve_token(config: HttpConfig) -> SecretStr | None:
     """The token in force: the environment's, else the config's; ``None`` when neither is set."""
-    return os.environ.get(TOKEN_ENV) or config.token or None
+    env = os.environ.get(TOKEN_ENV, "").strip()
+    if env:
+        return SecretStr(env)
+    return config.token
 
 
 def presented_token(conn: HTTPConnection) -> str | None:
+    """The token a request carries: ``Authorization: Bearer ...``, else ``?token=``; ``None`` if none."""
     header = conn.headers.get("authorization", "")
     scheme, _, value = header.partition(" ")
     if scheme.lower() == "bearer" and value.strip():
@@ -32,20 +38,9 @@ def presented_token(conn: HTTPConnection) -> str | None:
     return conn.query_params.get("token")
 
 
-def token_ok(expected: str | None, conn: HTTPConnection) -> bool:
+def token_ok(expected: SecretStr | None, conn: HTTPConnection) -> bool:
+    """Whether ``conn`` carries ``expected`` (always true when no token is configured)."""
     if expected is None:
         return True
     given = presented_token(conn)
-    return given is not None and hmac.compare_digest(given.encode(), expected.encode())
-
-
-def origin_allowed(conn: HTTPConnection, allowed: list[str]) -> bool:
-    """WebSocket ``Origin`` check: none (not a browser), same origin as ``Host``, or in ``allowed``."""
-    origin = conn.headers.get("origin")
-    if not origin:
-        return True
-    if "*" in allowed or origin.rstrip("/") in (o.rstrip("/") for o in allowed):
-        return True
-    host = conn.headers.get("host", "")
-    parts = urlsplit(origin)
-    return bool(host) and parts.scheme in ("http", "https") and parts.netloc.lower() == host.lower()
+    return given is not None and hmac.compare_digest(given.encode(), expected.get_secret_value().encode())

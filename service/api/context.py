@@ -7,9 +7,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pydantic import SecretStr
+
 from service.api.fanout import EventsFanout, VideoFanout
 from service.api.metrics import ApiMetrics, ClientCounts
 from service.api.mjpeg import JpegCache
+from service.api.slots import ClientSlots
 from service.config.model import HttpConfig
 from service.hub import CameraHub, Hub
 from service.types import CameraId, CountSnapshot, HistoryReader
@@ -22,7 +25,8 @@ class ApiContext:
     hub: Hub
     history: HistoryReader | None
     config: HttpConfig
-    token: str | None
+    token: SecretStr | None
+    """The API token (never printed: ``repr`` shows ``**********``); ``None``: the API is open."""
     web_root: Path | None
     jpeg_quality: int = 80
     video_queue_items: int = 90
@@ -30,6 +34,9 @@ class ApiContext:
     video_queue_bytes: int = 4 << 20
     """Most bytes queued for one video client before it skips to the next keyframe."""
     clients: ClientCounts = field(default_factory=ClientCounts)
+    slots: dict[str, ClientSlots] = field(init=False)
+    """Admission per stream kind: ``video`` and ``mjpeg`` capped by ``max_video_clients`` each,
+    ``events`` by ``max_event_clients``."""
     metrics: ApiMetrics = field(init=False)
     started: float = field(default_factory=time.time)
     loop: asyncio.AbstractEventLoop | None = None
@@ -41,6 +48,12 @@ class ApiContext:
     _jpeg: dict[CameraId, JpegCache] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        config = self.config
+        self.slots = {
+            "video": ClientSlots("video", self.clients, lambda: config.max_video_clients),
+            "events": ClientSlots("events", self.clients, lambda: config.max_event_clients),
+            "mjpeg": ClientSlots("mjpeg", self.clients, lambda: config.max_video_clients),
+        }
         self.metrics = ApiMetrics(self.hub, self.clients)
 
     # -- life cycle (on the server's loop)

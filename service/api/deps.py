@@ -35,7 +35,7 @@ async def require_token(
 ) -> None:
     """401 unless the request carries the configured token (a no-op when none is configured)."""
     if not token_ok(ctx.token, request):
-        raise unauthorized("missing or wrong token" if ctx.token else "")
+        raise unauthorized("missing or wrong token")
 
 
 Authorized = Depends(require_token)

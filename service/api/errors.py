@@ -6,8 +6,10 @@ from http import HTTPStatus
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from service.api.pages import html_error, route_path
 
 
 class ApiError(Exception):
@@ -50,19 +52,34 @@ def _validation_reason(exc: RequestValidationError) -> str:
 
 
 def install_error_handlers(app: FastAPI) -> None:
-    """Route every error (ours, Starlette's 404/405, validation) to the one JSON shape."""
+    """Route every error (ours, Starlette's 404/405, validation) to the one JSON shape.
 
-    async def on_api_error(_: Request, exc: Exception) -> JSONResponse:
+    The exception: a browser navigating to a page URL that is not there gets an HTML 404 page
+    (:func:`service.api.pages.html_error`); the API's routes always answer JSON.
+    """
+
+    async def on_api_error(request: Request, exc: Exception) -> Response:
         assert isinstance(exc, ApiError)
+        page = html_error(request, exc.status, exc.code, exc.detail)
+        if page is not None:
+            return page
         return error_response(exc.status, exc.code, exc.detail, exc.headers)
 
-    async def on_http_error(_: Request, exc: Exception) -> JSONResponse:
+    async def on_http_error(request: Request, exc: Exception) -> Response:
         assert isinstance(exc, StarletteHTTPException)
         detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
-        return error_response(exc.status_code, _code_for(exc.status_code), detail, dict(exc.headers or {}))
+        code = _code_for(exc.status_code)
+        page = html_error(request, exc.status_code, code, detail)
+        if page is not None:
+            return page
+        return error_response(exc.status_code, code, detail, dict(exc.headers or {}))
 
-    async def on_validation_error(_: Request, exc: Exception) -> JSONResponse:
+    async def on_validation_error(request: Request, exc: Exception) -> Response:
         assert isinstance(exc, RequestValidationError)
+        if route_path(request).startswith("/view/"):  # a malformed camera id: no such camera either
+            page = html_error(request, 404, "unknown_camera", "no such camera")
+            if page is not None:
+                return page
         return error_response(422, "invalid_request", _validation_reason(exc))
 
     app.add_exception_handler(ApiError, on_api_error)

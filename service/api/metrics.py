@@ -25,6 +25,8 @@ class ClientCounts:
     def __init__(self) -> None:
         self.now: Counter[tuple[str, str]] = Counter()
         self.skips: Counter[str] = Counter()
+        self.dropped: Counter[tuple[str, str]] = Counter()
+        """Clients closed by the server because a send made no progress (``http.client_send_timeout_s``)."""
 
     def total(self, kind: str) -> int:
         return sum(n for (_, k), n in self.now.items() if k == kind)
@@ -77,6 +79,11 @@ class _HubCollector(Collector):
             "Times a slow video client skipped to the next keyframe.",
             labels=["camera"],
         )
+        dropped = CounterMetricFamily(
+            "occupancy_api_clients_dropped",
+            "Stream clients closed because a send made no progress within http.client_send_timeout_s.",
+            labels=["camera", "kind"],
+        )
         errors = CounterMetricFamily(
             "occupancy_hub_listener_errors",
             "Exceptions contained in hub listeners.",
@@ -97,10 +104,39 @@ class _HubCollector(Collector):
                 family.add_metric([cid], getattr(cam.counters, name))
             for kind in ("video", "events", "mjpeg"):
                 clients.add_metric([cid, kind], self.clients.now[(cid, kind)])
+                dropped.add_metric([cid, kind], self.clients.dropped[(cid, kind)])
             skips.add_metric([cid], self.clients.skips[cid])
             for topic in (cam.counts, cam.status, cam.video):
                 errors.add_metric([cid, topic.name.split("/")[-1]], topic.listener_errors)
-        yield from (fps, hz, count, smooth, state, *counters.values(), clients, skips, errors)
+        yield from (fps, hz, count, smooth, state, *counters.values(), clients, skips, dropped, errors)
+        yield from self._daemon_families()
+
+    def _daemon_families(self) -> Iterator[Metric]:
+        """Daemon-wide gauges: degraded parts and the Zenoh link (absent while Zenoh is off)."""
+        degraded = GaugeMetricFamily(
+            "occupancy_degraded",
+            "1 for each part not working fully (health's degraded map).",
+            labels=["part"],
+        )
+        for part in sorted(dict(self.hub.degraded)):
+            degraded.add_metric([part], 1.0)
+        yield degraded
+        link = self.hub.zenoh_link
+        if link is None:
+            return
+        yield GaugeMetricFamily(
+            "occupancy_zenoh_link_up",
+            "1 while the Zenoh session is open and, with connect endpoints, has a router or peer.",
+            value=1.0 if link.up else 0.0,
+        )
+        neighbours = GaugeMetricFamily(
+            "occupancy_zenoh_neighbours",
+            "Routers and peers the Zenoh session is connected to.",
+            labels=["kind"],
+        )
+        neighbours.add_metric(["router"], link.routers)
+        neighbours.add_metric(["peer"], link.peers)
+        yield neighbours
 
 
 class ApiMetrics:

@@ -46,6 +46,15 @@ class Health(Model):
     uptime_s: float = Field(description="Seconds since the API started.")
 
 
+class HealthSummary(Model):
+    """Liveness for a caller without the token (when one is set): only whether all is well."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"status": "degraded"}]})
+    status: Literal["ok", "degraded"] = Field(
+        description="ok, or degraded when a part or a camera is failing (send the token for which)."
+    )
+
+
 class VideoInfo(Model):
     """What a Media Source Extensions player needs before it creates a SourceBuffer."""
 

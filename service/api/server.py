@@ -2,6 +2,14 @@
 
 It installs no signal handlers (uvicorn only does so on the main thread, and this is not it): the
 daemon's wiring module owns signals and calls :meth:`ApiServer.stop`.
+
+Clients that stop reading are bounded three ways. uvicorn's transports buffer at most their 64 KiB
+high-water mark before a send waits (the websockets-sansio implementation, pinned here, has no
+write queue of its own; ``ws_max_queue`` is the legacy one's incoming queue); every send waits at most
+``http.client_send_timeout_s`` (routes/streams.py, mjpeg.py); and on Linux the listening socket has
+``TCP_USER_TIMEOUT`` set to the same time, inherited by every connection, so the kernel drops a
+connection whose data the peer has not taken for that long (a zero window included), which also
+frees the socket that uvicorn's graceful close (and its ping timeout) would keep waiting on.
 """
 
 from __future__ import annotations
@@ -21,6 +29,9 @@ from service.errors import OccupancyError
 
 log = logging.getLogger(__name__)
 
+TCP_USER_TIMEOUT: int | None = getattr(socket, "TCP_USER_TIMEOUT", None)
+"""The socket option's number; ``None`` where the platform has none (only the send deadlines apply)."""
+
 
 class ApiServer:
     """Serve ``app`` on ``config.host:config.port`` (port 0: a free one, see :attr:`port`)."""
@@ -37,6 +48,9 @@ class ApiServer:
             access_log=False,
             ws_per_message_deflate=False,  # H.264 does not compress; deflate would only burn CPU
             ws_max_size=64 * 1024,  # clients send nothing of size
+            ws="websockets-sansio",  # sends wait on the transport's flow control (see above)
+            # An idle client that does not answer is closed after interval + timeout; one that does
+            # not read is caught sooner by the send deadline and TCP_USER_TIMEOUT (see above).
             ws_ping_interval=20.0,
             ws_ping_timeout=20.0,
             timeout_graceful_shutdown=max(
@@ -67,6 +81,9 @@ class ApiServer:
         family = socket.AF_INET6 if ":" in self.config.host else socket.AF_INET
         sock = socket.socket(family, socket.SOCK_STREAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        if TCP_USER_TIMEOUT is not None:  # accepted connections inherit it
+            user_timeout_ms = max(1, round(self.config.client_send_timeout_s * 1000))
+            sock.setsockopt(socket.IPPROTO_TCP, TCP_USER_TIMEOUT, user_timeout_ms)
         try:
             sock.bind((self.config.host, self.config.port))
         except OSError as err:
@@ -111,6 +128,11 @@ class ApiServer:
             self._server.force_exit = True
             thread.join(2.0)
         self._thread = None
+
+    @property
+    def open_connections(self) -> int:
+        """TCP connections uvicorn holds now (HTTP and WebSocket, closing ones included)."""
+        return len(self._server.server_state.connections)
 
     @staticmethod
     def _open_streams(ctx: ApiContext) -> int:

@@ -167,12 +167,11 @@ class SyntheticFeed:
                     )
                 )
                 cam.counters.detections_run += 1
+                cam.detect_rate.tick()
                 stats.detections += 1
             stats.frames += 1
+            cam.frame_rate.tick()
             index += 1
-            elapsed = time.perf_counter() - stats.started
-            cam.fps_in = stats.frames / elapsed if elapsed > 0 else 0.0
-            cam.detect_hz = stats.detections / elapsed if elapsed > 0 else 0.0
             next_at += period
             delay = next_at - time.perf_counter()
             if delay > 0:

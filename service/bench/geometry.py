@@ -148,8 +148,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("bench geometry: shapely is needed for the baseline (pip install shapely)") from None
     import torch
 
-    from models.onms import _torch_onms, onms
-    from models.rotated_iou import _torch_rotated_iou, rotated_iou
+    from models.iou import _torch_rotated_iou, rotated_iou
+    from models.nms import _torch_onms, onms
 
     if args.runs < 1 or args.baseline_runs < 1 or (args.threads is not None and args.threads < 1):
         from service.errors import UsageError

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from service.config.model import DaemonConfig
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,8 +29,48 @@ def run(args: argparse.Namespace) -> int:
             camera["source"] = redact_url(camera["source"])
         print(json.dumps(data, indent=2))
         return 0
+    notes = probe_file_sources(config, args.file)
     print(f"{args.file}: ok, {len(config.cameras)} camera(s)")
     for camera in config.cameras:
         state = "" if camera.enabled else " (disabled)"
-        print(f"  {camera.id}: {source_kind(camera.source).value} {redact_url(camera.source)}{state}")
+        note = f" ({notes[camera.id]})" if camera.id in notes else ""
+        print(f"  {camera.id}: {source_kind(camera.source).value} {redact_url(camera.source)}{state}{note}")
     return 0
+
+
+def probe_file_sources(config: DaemonConfig, path: str) -> dict[str, str]:
+    """Open every enabled file camera's source with PyAV and decode a frame.
+
+    ``UsageError`` ``FILE:LINE:COL: cameras[i].source: SOURCE: problem`` (exit 2) for the first one
+    that is not a playable video; a file that does not exist here is only noted (it may exist where
+    the daemon runs). Returns ``{camera id: note}`` for the summary.
+    """
+    import yaml
+
+    from service.config.load import find_node, read_config_text
+    from service.errors import UsageError
+    from service.sources import SourceKind, redact_url, source_kind
+    from service.sources.probe import probe_media_file
+
+    notes: dict[str, str] = {}
+    for index, camera in enumerate(config.cameras):
+        if not camera.enabled or source_kind(camera.source) is not SourceKind.FILE:
+            continue
+        try:
+            problem = probe_media_file(camera.source)
+        except FileNotFoundError:
+            notes[camera.id] = "not found here: not probed"
+            continue
+        if problem is None:
+            notes[camera.id] = "video ok"
+            continue
+        where = path
+        try:
+            root = yaml.compose(read_config_text(path), Loader=yaml.SafeLoader)
+        except yaml.YAMLError:
+            root = None
+        node = find_node(root, ("cameras", index, "source")) if root is not None else None
+        if node is not None:
+            where = f"{path}:{node.start_mark.line + 1}:{node.start_mark.column + 1}"
+        raise UsageError(f"{where}: cameras[{index}].source: {redact_url(camera.source)}: {problem}")
+    return notes

@@ -8,6 +8,9 @@ import tempfile
 from pathlib import Path
 
 DEMO_CLIP = Path(__file__).resolve().parents[2] / "models" / "assets" / "demo.mp4"
+DEMO_CAMERA = "demo"
+"""The demo's one camera: its live view is ``/view/demo``."""
+DEMO_CAMERA_NAME = "Demo room"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,7 +34,9 @@ def run(args: argparse.Namespace) -> int:
     if not clip.is_file():
         raise UsageError(f"the demo clip is not installed: {clip}")
     data_dir = args.data_dir or tempfile.mkdtemp(prefix="occupancy-demo-")
-    config = DaemonConfig(cameras=[CameraConfig(id="demo", name="Demo room", source=str(clip), loop=True)])
+    config = DaemonConfig(
+        cameras=[CameraConfig(id=DEMO_CAMERA, name=DEMO_CAMERA_NAME, source=str(clip), loop=True)]
+    )
     config = apply_overrides(config, http=args.http, data_dir=data_dir)
     if args.weights:
         config.model.weights = Path(args.weights)
@@ -42,7 +47,10 @@ def run(args: argparse.Namespace) -> int:
     def started(daemon: Daemon) -> None:
         announce(daemon)
         if daemon.http_port is not None:
-            print(f"dashboard: http://{config.http.host}:{daemon.http_port}/  (Ctrl-C stops)", flush=True)
+            base = f"http://{config.http.host}:{daemon.http_port}/"
+            print(f"dashboard: {base}  (Ctrl-C stops)", flush=True)
+            print(f"live view: {base}view/{DEMO_CAMERA}", flush=True)
+            print(f"API docs:  {base}docs", flush=True)
 
     daemon = Daemon(config)
     return exit_if_lingering(daemon, run_until_signal(daemon, on_started=started))

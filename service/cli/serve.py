@@ -27,7 +27,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--loop", action="store_true", help="play files and image sequences in a loop")
     parser.add_argument("--http", metavar="HOST:PORT", help="bind the HTTP API here (port 0: any free port)")
     parser.add_argument(
-        "--zenoh-listen", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/0.0.0.0:7447"
+        "--zenoh-listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="e.g. tls/0.0.0.0:7447; none given: loopback only",
     )
     parser.add_argument(
         "--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/router:7447"

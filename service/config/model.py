@@ -6,11 +6,13 @@ only one camera's ``source`` runs.
 
 from __future__ import annotations
 
+import ipaddress
 import re
 from pathlib import Path
 from typing import Annotated, Literal
+from urllib.parse import urlsplit
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, SecretStr, field_validator, model_validator
 
 
 class Section(BaseModel):
@@ -185,13 +187,78 @@ class VideoConfig(Section):
     jpeg_quality: int = Field(80, ge=10, le=100, description="Quality of snapshots and the MJPEG stream.")
 
 
+class ZenohTls(Section):
+    """Certificates for ``tls/`` endpoints (zenoh's ``transport/link/tls``); PEM files."""
+
+    root_ca_certificate: Path | None = Field(
+        None,
+        description="CA certificate that the other side's certificate must be signed by (needed to "
+        "connect to a tls/ endpoint, and to check clients' certificates with enable_mtls).",
+    )
+    listen_certificate: Path | None = Field(
+        None, description="This box's certificate, presented on tls/ listen endpoints."
+    )
+    listen_private_key: Path | None = Field(None, description="The private key of listen_certificate.")
+    connect_certificate: Path | None = Field(
+        None, description="This box's client certificate, presented when connecting (mutual TLS)."
+    )
+    connect_private_key: Path | None = Field(None, description="The private key of connect_certificate.")
+    enable_mtls: bool = Field(
+        False, description="Mutual TLS: listeners accept only peers with a certificate signed by the CA."
+    )
+    verify_name_on_connect: bool = Field(
+        True, description="Check that the certificate of an endpoint connected to names its host."
+    )
+
+    @model_validator(mode="after")
+    def _pairs(self) -> ZenohTls:
+        for cert, key in (
+            ("listen_certificate", "listen_private_key"),
+            ("connect_certificate", "connect_private_key"),
+        ):
+            if (getattr(self, cert) is None) != (getattr(self, key) is None):
+                raise ValueError(f"{cert} and {key} go together")
+        if self.enable_mtls and self.root_ca_certificate is None:
+            raise ValueError("enable_mtls needs root_ca_certificate (the CA of the clients' certificates)")
+        return self
+
+    def link_config(self) -> dict[str, str | bool]:
+        """The ``transport/link/tls`` object for ``zenoh.Config`` (only the keys that are set)."""
+        out: dict[str, str | bool] = {
+            "enable_mtls": self.enable_mtls,
+            "verify_name_on_connect": self.verify_name_on_connect,
+        }
+        for name in (
+            "root_ca_certificate",
+            "listen_certificate",
+            "listen_private_key",
+            "connect_certificate",
+            "connect_private_key",
+        ):
+            value = getattr(self, name)
+            if value is not None:
+                out[name] = str(value)
+        return out
+
+
+ZENOH_LOOPBACK_LISTEN: dict[str, list[str]] = {
+    "peer": ["tcp/127.0.0.1:0"],
+    "router": ["tcp/127.0.0.1:7447"],
+    "client": [],
+}
+"""Listen endpoints when ``zenoh.listen`` is empty: loopback only (zenoh's own default is every interface)."""
+
+
 class ZenohConfig(Section):
     """Eclipse Zenoh publishing."""
 
     enabled: bool = Field(True, description="Publish over Zenoh.")
     mode: Literal["peer", "client", "router"] = Field("peer", description="Zenoh session mode.")
     listen: list[str] = Field(
-        default_factory=list, description="Endpoints to listen on, e.g. tcp/0.0.0.0:7447."
+        default_factory=list,
+        description="Endpoints to listen on, e.g. tcp/0.0.0.0:7447 or tls/0.0.0.0:7447. Empty: loopback "
+        "only (a peer on tcp/127.0.0.1 with any free port, a router on tcp/127.0.0.1:7447, a client "
+        "none); other boxes can reach this one only through endpoints listed here.",
     )
     connect: list[str] = Field(
         default_factory=list, description="Endpoints to connect to, e.g. tcp/router:7447."
@@ -199,6 +266,15 @@ class ZenohConfig(Section):
     scouting: bool = Field(False, description="Multicast scouting for peers (off: only the endpoints above).")
     key_prefix: str = Field("occupancy", description="First part of every key: {prefix}/{camera}/count ...")
     publish_video: bool = Field(True, description="Publish H.264 access units on {prefix}/{camera}/video.")
+    tls: ZenohTls | None = Field(
+        None, description="Certificates for tls/ endpoints (listen and connect); see docs/DAEMON.md."
+    )
+    config_file: Path | None = Field(
+        None,
+        description="A zenoh JSON5 configuration file (zenoh's own format) the settings above are applied "
+        "over: access_control, transport/auth (user/password), ... ; its mode, endpoints, scouting and "
+        "TLS keys are replaced by this section's.",
+    )
 
     @field_validator("key_prefix")
     @classmethod
@@ -214,19 +290,142 @@ class HttpConfig(Section):
     enabled: bool = Field(True, description="Serve HTTP.")
     host: str = Field("127.0.0.1", description="Address to bind; 0.0.0.0 for every interface.")
     port: int = Field(8080, ge=0, le=65535, description="TCP port; 0 picks a free one.")
-    token: str | None = Field(
-        None, description="Bearer token for every API route; OCCUPANCY_TOKEN in the environment overrides."
+    token: SecretStr | None = Field(
+        None,
+        description="Bearer token for every API route; OCCUPANCY_TOKEN in the environment overrides. "
+        "Never printed (shown as **********).",
     )
-    open_health: bool = Field(True, description="Serve /api/v1/health without the token.")
+    open_health: bool = Field(
+        True,
+        description="Serve /api/v1/health without the token; without it (when a token is set) the "
+        "answer is only the status, ok or degraded.",
+    )
     open_metrics: bool = Field(False, description="Serve /metrics without the token.")
-    cors_origins: list[str] = Field(
-        default_factory=list, description="Allowed browser origins (CORS and WebSocket)."
+    allowed_hosts: list[str] = Field(
+        default_factory=list,
+        description="Host header names accepted besides localhost, 127.0.0.1, [::1] and the bound "
+        "address (any IP address when bound to 0.0.0.0 or ::), e.g. [occupancy.local, '*.site.example']; "
+        "others get 400 (DNS rebinding). '*' accepts any Host: only behind a proxy that checks it.",
     )
-    max_video_clients: int = Field(32, ge=1, le=10_000, description="Concurrent video clients per daemon.")
+    allowed_origins: list[str] = Field(
+        default_factory=list,
+        description="Browser origins allowed on WebSockets and state-changing requests besides the "
+        "same-origin pages of the allowed hosts and cors_origins, e.g. [https://dash.example]; '*' any.",
+    )
+    cors_origins: list[str] = Field(
+        default_factory=list,
+        description="Origins of other sites allowed to read the API (CORS headers); also allowed on "
+        "WebSockets.",
+    )
+    max_video_clients: int = Field(
+        32,
+        ge=1,
+        le=10_000,
+        description="Concurrent video WebSocket clients per daemon (past it: close 1013); MJPEG streams "
+        "have a cap of the same size of their own (past it: 503).",
+    )
+    max_event_clients: int = Field(
+        256,
+        ge=1,
+        le=100_000,
+        description="Concurrent events WebSocket clients per daemon (past it: close 1013).",
+    )
+    client_send_timeout_s: float = Field(
+        5.0,
+        ge=0.1,
+        le=300,
+        description="A stream client (video, events, MJPEG) that takes no data for this long is closed and "
+        "its slot freed: the longest one send may wait, and (Linux) TCP_USER_TIMEOUT on every connection.",
+    )
     max_body_bytes: int = Field(65_536, ge=1024, description="Largest request body accepted (413 past it).")
     shutdown_timeout_s: float = Field(
         3.0, gt=0, le=60, description="Grace period for open connections on exit."
     )
+
+    @field_validator("token")
+    @classmethod
+    def _no_empty_token(cls, value: SecretStr | None) -> SecretStr | None:
+        if value is not None and not value.get_secret_value().strip():
+            return None  # an empty token means none (as an empty OCCUPANCY_TOKEN does)
+        return value
+
+    @field_validator("allowed_hosts")
+    @classmethod
+    def _check_hosts(cls, hosts: list[str]) -> list[str]:
+        return [check_host_pattern(h) for h in hosts]
+
+    @field_validator("allowed_origins", "cors_origins")
+    @classmethod
+    def _check_origins(cls, origins: list[str]) -> list[str]:
+        return [check_origin(o) for o in origins]
+
+
+DEFAULT_PORTS = {"http": 80, "https": 443}
+"""The port of an origin that names none."""
+
+_HOST_NAME = re.compile(r"^(\*\.)?[a-z0-9_]([a-z0-9_-]*[a-z0-9_])?(\.[a-z0-9_]([a-z0-9_-]*[a-z0-9_])?)*$")
+
+
+def normalize_host(host: str) -> str:
+    """``"[::1]"``, ``"::1"`` -> ``"::1"``; names lowercased without a final dot; IPs in canonical form."""
+    host = host.strip().lower().rstrip(".")
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]
+    try:
+        return str(ipaddress.ip_address(host))
+    except ValueError:
+        return host
+
+
+def check_host_pattern(value: str) -> str:
+    """An ``http.allowed_hosts`` entry: ``*``, a name, ``*.domain`` or an IP address; normalised."""
+    if value.strip() == "*":
+        return "*"
+    host = normalize_host(value)
+    if ":" in host or _is_ip(host):
+        if not _is_ip(host):
+            raise ValueError(f"{value!r}: give a host name or an IP address without a port")
+        return host
+    if not _HOST_NAME.match(host):
+        raise ValueError(f"{value!r}: give a host name (or *.domain, or *) without scheme or port")
+    return host
+
+
+def _is_ip(host: str) -> bool:
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        return False
+    return True
+
+
+def check_origin(value: str) -> str:
+    """A browser origin entry: ``*`` or ``scheme://host[:port]`` (http/https, no path); normalised."""
+    text = value.strip()
+    if text == "*":
+        return "*"
+    parts = urlsplit(text.rstrip("/"))
+    try:
+        port = parts.port
+    except ValueError:
+        port = None
+        bad = True
+    else:
+        bad = False
+    if (
+        bad
+        or parts.scheme.lower() not in ("http", "https")
+        or not parts.hostname
+        or parts.path
+        or parts.query
+        or parts.fragment
+        or parts.username is not None
+    ):
+        raise ValueError(f"{value!r}: an origin is scheme://host[:port] (http or https, no path), or *")
+    scheme, host = parts.scheme.lower(), parts.hostname.lower()
+    host = f"[{host}]" if ":" in host else host
+    shown_port = "" if port is None or port == DEFAULT_PORTS[scheme] else f":{port}"
+    return f"{scheme}://{host}{shown_port}"  # as a browser sends it: no default port
 
 
 class StoreConfig(Section):

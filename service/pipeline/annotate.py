@@ -59,6 +59,7 @@ def draw(
     name: str,
     roi: CircleRoi | PolygonRoi | None,
     timestamp: float | None = None,
+    raw: int | None = None,
 ) -> np.ndarray:
     """Draw in place on ``out`` (and return it).
 
@@ -67,8 +68,11 @@ def draw(
         placement: original pixels -> output pixels.
         boxes: ``[N, 5]`` ``[cx, cy, w, h, deg]`` in original pixels.
         counted: ``[N]`` bool, True for boxes inside the region of interest.
-        count: the count shown (None before the first detection).
+        count: the headline number, ``NAME  N people`` (None before the first detection); the
+            pipeline passes the smoothed count rounded, the number the web pages show big.
         name: camera name; ``timestamp``: wall-clock seconds shown as local time (now when None).
+        raw: the raw count of the pass whose boxes are drawn, shown as ``raw M`` after the time
+            (left out when None).
     """
     s, dx, dy = placement.scale, placement.dx, placement.dy
     thickness = max(1, round(out.shape[0] / 400))
@@ -87,6 +91,8 @@ def draw(
             cv2.polylines(out, [quad], True, colour, thickness, cv2.LINE_AA)
     label = f"{name}  {'-' if count is None else count} people"
     stamp = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(timestamp if timestamp else time.time()))
+    if raw is not None:
+        stamp += f"  raw {raw}"
     font_scale = max(0.4, out.shape[0] / 1400)
     for row, text in enumerate((label, stamp)):
         org = (10, round((row + 1) * 30 * font_scale / 0.7))

@@ -15,7 +15,7 @@ from service.config.model import CameraConfig
 from service.hub import CameraHub
 from service.pipeline.count import MedianSmoother, inside_roi
 from service.sources.frame import Frame, LatestFrame
-from service.types import CountSnapshot, Detection
+from service.types import CountSnapshot, Detection, people_count
 
 log = logging.getLogger(__name__)
 
@@ -38,7 +38,15 @@ class Overlay:
     boxes: np.ndarray  # [N, 5] float32
     counted: np.ndarray  # [N] bool, inside the region of interest
     count: int
+    """Raw count of this pass: the boxes inside the region of interest."""
     frame: int
+    smoothed: float | None = None
+    """The smoothed count of the same pass (``CountSnapshot.smoothed``); None: the raw count."""
+
+    @property
+    def people(self) -> int:
+        """The headline number drawn on the video: the smoothed count rounded (``people_count``)."""
+        return people_count(self.count if self.smoothed is None else self.smoothed)
 
 
 @dataclass
@@ -54,7 +62,6 @@ class CameraSlot:
     """Which detector runs this camera: ``""`` the daemon's, else the camera's own weights file."""
     last_index: int = -1
     next_due: float = 0.0
-    last_done: float = 0.0
     overlay: Overlay | None = field(default=None)
 
 
@@ -173,11 +180,8 @@ class DetectWorker:
         now = time.monotonic()
         slot.last_index = frame.index
         slot.next_due = now + slot.min_interval_s if slot.min_interval_s else 0.0
-        if slot.last_done:
-            inst = 1.0 / max(now - slot.last_done, 1e-6)
-            slot.cam.detect_hz = inst if not slot.cam.detect_hz else 0.8 * slot.cam.detect_hz + 0.2 * inst
-        slot.last_done = now
-        slot.overlay = Overlay(boxes, counted, count, frame.index)
+        slot.cam.detect_rate.tick(now)
+        slot.overlay = Overlay(boxes, counted, count, frame.index, smoothed)
         detections = tuple(
             Detection((float(b[0]), float(b[1]), float(b[2]), float(b[3]), float(b[4])), float(s))
             for b, s, inside in zip(boxes, scores, counted, strict=True)

@@ -132,7 +132,13 @@ class H264Encoder:
         if not sps or not pps:
             raise RuntimeError("x264 keyframe without SPS/PPS (repeat-headers not honoured)")
         return VideoFormat(
-            width=self.width, height=self.height, fps=self.fps, sps=sps, pps=pps, codec=codec_string(sps)
+            width=self.width,
+            height=self.height,
+            fps=self.fps,
+            sps=sps,
+            pps=pps,
+            codec=codec_string(sps),
+            time_base=float(self._ctx.time_base),  # the unit of every sample's pts, as encoded
         )
 
     def close(self) -> None:

@@ -24,6 +24,35 @@ _NO_BOXES = np.zeros((0, 5), dtype=np.float32)
 _NO_MASK = np.zeros(0, dtype=bool)
 
 
+class RateCap:
+    """``video.fps``: admits frames on a fixed grid of ``1 / fps`` seconds, not by the last gap.
+
+    ``admit(arrival)`` is True for a frame that arrives no earlier than a quarter period before the
+    next slot of the grid; each admitted frame moves the slot one period on. A late frame does not
+    shift the grid, so the frame after it (which comes early relative to the late one) still gets
+    its slot: a source at the cap's own rate keeps every frame whatever its jitter, where comparing
+    each gap with the period dropped a frame after every late one. A source that fell more than
+    one period behind the grid restarts it. ``skipped`` counts the frames refused.
+    """
+
+    def __init__(self, fps: float | None) -> None:
+        self.period = 1.0 / fps if fps else 0.0
+        self._next: float | None = None
+        self.skipped = 0
+
+    def admit(self, arrival: float) -> bool:
+        """Whether to encode a frame that arrived at ``arrival`` (monotonic seconds)."""
+        if not self.period:
+            return True
+        if self._next is not None and arrival < self._next - 0.25 * self.period:
+            self.skipped += 1
+            return False
+        if self._next is None or arrival > self._next + self.period:
+            self._next = arrival  # first frame, or far behind the grid: restart it here
+        self._next += self.period
+        return True
+
+
 class CameraOutput:
     """Takes each new frame from the camera's mailbox (the newest when it falls behind), draws the
     latest ``Overlay`` on a copy scaled to ``video.max_side``, encodes it with the camera's one
@@ -31,7 +60,9 @@ class CameraOutput:
     samples, ``cam.publish_frame`` (snapshots), ``counters.frames_encoded``.
 
     The output size is fixed by the first frame; a later change of the source's resolution is
-    letterboxed into it, so no consumer has to restart its decoder. ``video.fps`` caps the rate.
+    letterboxed into it, so no consumer has to restart its decoder. ``video.fps`` caps the rate
+    (:class:`RateCap`). The frame says ``NAME  N people`` with ``N`` the smoothed count rounded
+    (``Overlay.people``, the number the web pages show big) and ``raw M`` (the boxes drawn).
     """
 
     def __init__(self, slot: CameraSlot, video: VideoConfig, *, nice: int = FRAME_PATH_NICE) -> None:
@@ -43,6 +74,8 @@ class CameraOutput:
         self._placed_for: tuple[int, int] = (0, 0)
         self._t0: float | None = None
         self.errors = 0
+        self.cap = RateCap(video.fps)
+        """The ``video.fps`` cap (``cap.skipped``: frames it left out)."""
 
     def start(self) -> None:
         self._thread.start()
@@ -56,8 +89,7 @@ class CameraOutput:
 
     def _run(self) -> None:
         lower_current_thread(self.nice)  # counts first: the detector gets the CPU when it is short
-        min_gap = 1.0 / self.video.fps if self.video.fps else 0.0
-        last = -1e9
+        cap = self.cap
         mailbox = self.slot.mailbox
         while not self._stop.is_set():
             frame = mailbox.take(timeout=0.25)
@@ -65,9 +97,8 @@ class CameraOutput:
                 if mailbox.closed:
                     break
                 continue
-            if min_gap and frame.arrival - last < min_gap * 0.95:
+            if not cap.admit(frame.arrival):
                 continue
-            last = frame.arrival
             try:
                 self._emit(frame)
             except Exception:
@@ -96,20 +127,23 @@ class CameraOutput:
             self._placed_for = frame.original_size
         out = compose(frame.image, self._placement, frame.original_size)
         overlay = self.slot.overlay
-        boxes, counted, count = (
-            (overlay.boxes, overlay.counted, overlay.count)
+        # The headline is the smoothed count, rounded, as on the web pages; the raw count of the
+        # pass whose boxes are drawn goes beside the time.
+        boxes, counted, people, raw = (
+            (overlay.boxes, overlay.counted, overlay.people, overlay.count)
             if overlay is not None
-            else (_NO_BOXES, _NO_MASK, None)
+            else (_NO_BOXES, _NO_MASK, None, None)
         )
         draw(
             out,
             self._placement,
             boxes,
             counted,
-            count,
+            people,
             self.slot.config.name,
             self.slot.config.roi,
             frame.timestamp,
+            raw=raw,
         )
         assert self._t0 is not None
         pts = round((frame.arrival - self._t0) * PTS_HZ)

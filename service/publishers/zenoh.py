@@ -26,6 +26,10 @@ router has a new id). Then, and also 1 s and 3 s later (so that subscribers that
 the same router have re-declared their interest), and every ``republish_s`` seconds, the latest
 count and status of every camera are published again. A repeated count carries the same
 ``frame`` and ``timestamp`` as the original: subscribers can tell it apart.
+
+Link state: the keeper's :class:`~service.types.ZenohLink` goes to ``hub.zenoh_link`` (``/metrics``)
+and, while it is not up (the session cannot open, or configured connect endpoints have no router or
+peer), ``hub.degraded["zenoh"]`` says why (health).
 """
 
 from __future__ import annotations
@@ -50,7 +54,7 @@ from service.publishers.zenoh_wire import (
     history_document,
     parse_history_request,
 )
-from service.types import CameraId, CameraStatus, CountSnapshot, HistoryReader, VideoSample
+from service.types import CameraId, CameraStatus, CountSnapshot, HistoryReader, VideoSample, ZenohLink
 
 log = logging.getLogger(__name__)
 
@@ -103,6 +107,8 @@ class ZenohPublisher:
             name="zenoh-publisher",
             on_open=self._declare,
             on_neighbours=self._schedule_republish,
+            on_link=self._on_link,
+            expect_link=config.connect,
             retry_initial_s=retry_initial_s,
             retry_max_s=retry_max_s,
         )
@@ -185,6 +191,20 @@ class ZenohPublisher:
             "session_open_failures": self._keeper.open_failures,
             "neighbour_changes": self._keeper.neighbour_changes,
         }
+
+    @property
+    def link(self) -> ZenohLink:
+        """The session's link state (also in ``hub.zenoh_link``)."""
+        return self._keeper.link
+
+    def _on_link(self, link: ZenohLink) -> None:
+        """Keeper thread: publish the link state on the hub; a link not up degrades health."""
+        self.hub.zenoh_link = link
+        problem = link.problem
+        if problem is None:
+            self.hub.degraded.pop("zenoh", None)
+        else:
+            self.hub.degraded["zenoh"] = problem
 
     # -- hub listeners (the pipeline's threads: return at once) --------------------------------
     def _on_count(self, snapshot: CountSnapshot) -> None:

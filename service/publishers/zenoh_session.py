@@ -7,6 +7,11 @@ capped exponential backoff and jitter until it succeeds, then watches the sessio
 restarted router has a new id), it calls ``on_neighbours`` so that owners can publish their latest
 state again. Once open, a zenoh session reconnects to its endpoints by itself (``connect/retry``
 below); the keeper never reopens it.
+
+Link state: the keeper also polls the session's routers and peers (``session.info.routers_zid()`` /
+``peers_zid()``) and hands a :class:`~service.types.ZenohLink` to ``on_link`` whenever it changes.
+With connect endpoints (``expect_link``), losing every router and peer is logged once as a warning
+and its return once as info; a session that cannot open is logged once, then at debug level.
 """
 
 from __future__ import annotations
@@ -16,11 +21,12 @@ import logging
 import random
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 
 import zenoh
 
-from service.config.model import ZenohConfig
+from service.config.model import ZENOH_LOOPBACK_LISTEN, ZenohConfig
+from service.types import ZenohLink
 
 log = logging.getLogger(__name__)
 
@@ -28,20 +34,33 @@ CONNECT_TIMEOUT_MS = 1000
 """How long one client ``zenoh.open`` waits for a router before the keeper backs off and retries."""
 
 
-def session_config(cfg: ZenohConfig, *, connect_timeout_ms: int = CONNECT_TIMEOUT_MS) -> zenoh.Config:
-    """``ZenohConfig`` -> ``zenoh.Config`` (mode, endpoints, scouting, reconnect behaviour).
+def listen_endpoints(cfg: ZenohConfig) -> list[str]:
+    """The endpoints a session of ``cfg`` listens on: ``cfg.listen``, else loopback only.
 
-    ``connect/exit_on_failure`` is off, so peers and routers open even when their connect endpoints
-    are down and keep dialling them; ``connect/retry`` makes every mode redial a lost endpoint every
-    0.25 s growing to 2 s.
+    Zenoh's own default is every interface (``tcp/[::]:0`` for a peer, ``tcp/[::]:7447`` for a
+    router), with no authentication; opening the box to the network takes a listen endpoint given
+    in the config or with ``--zenoh-listen``.
     """
-    conf = zenoh.Config()
+    return list(cfg.listen) if cfg.listen else list(ZENOH_LOOPBACK_LISTEN[cfg.mode])
+
+
+def session_config(cfg: ZenohConfig, *, connect_timeout_ms: int = CONNECT_TIMEOUT_MS) -> zenoh.Config:
+    """``ZenohConfig`` -> ``zenoh.Config`` (mode, endpoints, scouting, TLS, reconnect behaviour).
+
+    It starts from ``cfg.config_file`` (zenoh's JSON5 format: access control, user/password
+    authentication, ...) when one is given, then sets the mode, the endpoints (listen: loopback
+    only unless ``cfg.listen`` says otherwise, see :func:`listen_endpoints`), scouting and the TLS
+    certificates from ``cfg``. ``connect/exit_on_failure`` is off, so peers and routers open even
+    when their connect endpoints are down and keep dialling them; ``connect/retry`` makes every mode
+    redial a lost endpoint every 0.25 s growing to 2 s.
+    """
+    conf = zenoh.Config.from_file(str(cfg.config_file)) if cfg.config_file is not None else zenoh.Config()
     conf.insert_json5("mode", json.dumps(cfg.mode))
-    if cfg.connect:
-        conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
-    if cfg.listen:
-        conf.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
+    conf.insert_json5("listen/endpoints", json.dumps(listen_endpoints(cfg)))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(cfg.scouting)))
+    if cfg.tls is not None:
+        conf.insert_json5("transport/link/tls", json.dumps(cfg.tls.link_config()))
     conf.insert_json5("connect/exit_on_failure", "false")
     conf.insert_json5("connect/timeout_ms", json.dumps(int(connect_timeout_ms)))
     conf.insert_json5(
@@ -67,7 +86,9 @@ class SessionKeeper:
 
     ``on_open(session)`` declares what the owner needs; if it raises, the session is closed and the
     keeper retries. ``on_neighbours()`` is called (on the keeper's thread) each time a router or peer
-    not seen before is connected, including the first one.
+    not seen before is connected, including the first one. ``on_link(link)`` is called (same thread)
+    with the first link state and each time it changes; ``expect_link`` are the configured connect
+    endpoints (without them an open session counts as up).
     """
 
     def __init__(
@@ -77,6 +98,8 @@ class SessionKeeper:
         name: str,
         on_open: Callable[[zenoh.Session], None],
         on_neighbours: Callable[[], None] | None = None,
+        on_link: Callable[[ZenohLink], None] | None = None,
+        expect_link: Sequence[str] = (),
         retry_initial_s: float = 0.5,
         retry_max_s: float = 5.0,
         poll_s: float = 0.25,
@@ -85,6 +108,12 @@ class SessionKeeper:
         self._name = name
         self._on_open = on_open
         self._on_neighbours = on_neighbours
+        self._on_link = on_link
+        self._endpoints = tuple(expect_link)
+        self.link = ZenohLink(endpoints=self._endpoints)
+        """The latest link state (see ``on_link``)."""
+        self._link_reported = False
+        self._link_was_up: bool | None = None
         self._retry = (retry_initial_s, retry_max_s)
         self._poll_s = poll_s
         self._stop = threading.Event()
@@ -106,13 +135,20 @@ class SessionKeeper:
 
     def _run(self) -> None:
         delays = backoff_delays(*self._retry)
+        failures = 0
         while not self._stop.is_set():
             session = self._try_open()
             if session is not None:
                 break
             delay = next(delays)
-            log.warning(
-                "%s: zenoh session not open (%s); retrying in %.1f s", self._name, self.last_error, delay
+            failures += 1
+            self._set_link(ZenohLink(endpoints=self._endpoints, error=self.last_error or ""))
+            log.log(
+                logging.WARNING if failures == 1 else logging.DEBUG,
+                "%s: zenoh session not open (%s); retrying every %.1f s at most",
+                self._name,
+                self.last_error,
+                self._retry[1],
             )
             if self._stop.wait(delay):
                 return
@@ -120,22 +156,57 @@ class SessionKeeper:
             return
         log.info("%s: zenoh session open (zid %s)", self._name, session.zid())
         seen: set[str] = set()
-        while not self._stop.wait(self._poll_s):
+        while True:
             try:
                 now = {str(t.zid) for t in session.info.transports()}  # routers, peers and clients
+                routers = sum(1 for _ in session.info.routers_zid())
+                peers = sum(1 for _ in session.info.peers_zid())
             except Exception as err:  # a closed session: nothing more to watch
                 log.debug("%s: session info failed: %s", self._name, err)
                 return
             self.neighbours = frozenset(now)
+            self._set_link(ZenohLink(open=True, routers=routers, peers=peers, endpoints=self._endpoints))
             if now - seen:
                 seen |= now
                 self.neighbour_changes += 1
-                log.info("%s: connected to %s", self._name, ", ".join(sorted(now)))
+                log.log(
+                    logging.DEBUG if self._endpoints else logging.INFO,  # with endpoints: _set_link says it
+                    "%s: connected to %s",
+                    self._name,
+                    ", ".join(sorted(now)),
+                )
                 if self._on_neighbours is not None:
                     try:
                         self._on_neighbours()
                     except Exception:
                         log.exception("%s: on_neighbours failed", self._name)
+            if self._stop.wait(self._poll_s):
+                return
+
+    def _set_link(self, link: ZenohLink) -> None:
+        """Record ``link``; tell ``on_link`` when it changed; log a lost or returned link once."""
+        if link == self.link and self._link_reported:
+            return
+        self.link = link
+        self._link_reported = True
+        if self._endpoints and link.open and link.up != self._link_was_up:  # not open: _run logs it
+            if link.up:
+                log.info(
+                    "%s: zenoh link up on %s (%d router(s), %d peer(s))",
+                    self._name,
+                    ", ".join(self._endpoints),
+                    link.routers,
+                    link.peers,
+                )
+            else:
+                lost = "lost" if self._link_was_up else "down"
+                log.warning("%s: zenoh link %s: %s", self._name, lost, link.problem)
+            self._link_was_up = link.up
+        if self._on_link is not None:
+            try:
+                self._on_link(link)
+            except Exception:
+                log.exception("%s: on_link failed", self._name)
 
     def _try_open(self) -> zenoh.Session | None:
         self.open_attempts += 1

@@ -22,8 +22,23 @@ log = logging.getLogger(__name__)
 
 FILE_MAX_FAILURES = 3
 """Failed opens in a row after which a file or image sequence is ``failed`` (unless configured)."""
+BACKOFF_RESET_AFTER_S = 10.0
+"""Seconds of frames after which an opened source's reconnect delays start over from
+``reconnect_min_s``; a source that fails sooner (a camera that drops every few seconds) goes on
+backing off instead of being redialled every second."""
 
 Opener = Callable[[CameraConfig, SourceKind, int], FrameStream]
+
+STOP_REQUESTED = "stop requested"
+"""The ``detail`` of the ``stopped`` state after ``stop()`` (``"end of file"`` at the end of a file)."""
+
+
+def state_message(camera: str, state: CameraState, detail: str = "") -> str:
+    """The log line for a state change: ``camera demo: stopped (stop requested)``.
+
+    The detail says why, in brackets, and is left out when empty; the state is never repeated.
+    """
+    return f"camera {camera}: {state.value}" + (f" ({detail})" if detail else "")
 
 
 class SourceReader:
@@ -33,7 +48,8 @@ class SourceReader:
     ``stall_timeout_s`` -> ``stalled``; waiting to reopen -> ``reconnecting`` (delays from
     ``Backoff``: ``reconnect_min_s`` doubling up to ``reconnect_max_s``, with jitter, never zero);
     ``failed`` after ``max_failures`` failed opens in a row; ``stopped`` at the end of a file that does
-    not loop or on ``stop()``. Files and image sequences are paced at their own frame rate; live
+    not loop or on ``stop()``. The delays start over once an opening has delivered frames for
+    ``backoff_reset_after_s`` seconds. Files and image sequences are paced at their own frame rate; live
     sources are read as fast as they deliver. ``camera.fps`` caps the rate by skipping frames before
     colour conversion.
     """
@@ -48,6 +64,7 @@ class SourceReader:
         opener: Opener = open_stream,
         backoff: Backoff | None = None,
         nice: int = FRAME_PATH_NICE,
+        backoff_reset_after_s: float = BACKOFF_RESET_AFTER_S,
     ) -> None:
         self.camera, self.cam, self.mailbox = camera, cam, mailbox
         self.work_side = work_side
@@ -59,6 +76,7 @@ class SourceReader:
         self.max_failures = camera.max_failures or (None if self.live else FILE_MAX_FAILURES)
         self._opener = opener
         self.backoff = backoff or Backoff(camera.reconnect_min_s, camera.reconnect_max_s)
+        self.backoff_reset_after_s = backoff_reset_after_s
         self._secrets = url_secrets(camera.source)
         self.display_source = redact_url(camera.source)
         self._stop = threading.Event()
@@ -111,10 +129,12 @@ class SourceReader:
             if self._last_state == (state, detail):
                 return
             self._last_state = (state, detail)
-            if state in (CameraState.RECONNECTING, CameraState.STALLED, CameraState.FAILED):
-                log.warning("camera %s: %s %s", self.camera.id, state.value, detail)
-            else:
-                log.info("camera %s: %s %s", self.camera.id, state.value, detail)
+            level = (
+                logging.WARNING
+                if state in (CameraState.RECONNECTING, CameraState.STALLED, CameraState.FAILED)
+                else logging.INFO
+            )
+            log.log(level, "%s", state_message(self.camera.id, state, detail))
             self.cam.status.publish(
                 CameraStatus(
                     self.camera.id, state, time.time(), detail=detail, reconnects=self.cam.counters.reconnects
@@ -159,7 +179,7 @@ class SourceReader:
             log.exception("camera %s: reader crashed", self.camera.id)
             self._set_state(CameraState.FAILED, "internal error in the reader (see the log)")
             return
-        self._set_state(CameraState.STOPPED, "stopped")
+        self._set_state(CameraState.STOPPED, STOP_REQUESTED)
 
     def _read_once(self) -> bool:
         """Open and read until the end (True) or ``stop()`` (False); ``SourceError`` on failure.
@@ -169,9 +189,9 @@ class SourceReader:
         stream = self._opener(self.camera, self.kind, self.work_side)
         counters = self.cam.counters
         anchor: tuple[float, float] | None = None  # (monotonic, media time) for pacing files
-        last_arrival = 0.0
         bad_seen = 0
         opened_frames = 0
+        first_frame_at: float | None = None  # of this opening; the backoff resets after a while
         try:
             for image, size, media_time in stream.frames():
                 if self._stop.is_set():
@@ -192,9 +212,11 @@ class SourceReader:
                     elif now - due > 1.0:  # far behind (slow machine): re-anchor rather than burst
                         anchor = (now, media_time)
                     now = time.monotonic()
-                if not self._delivered:
-                    self._delivered = True
-                    self.backoff.reset()
+                self._delivered = True
+                if first_frame_at is None:
+                    first_frame_at = now
+                elif self.backoff.attempt and now - first_frame_at >= self.backoff_reset_after_s:
+                    self.backoff.reset()  # streamed for a while: the next outage starts at the minimum
                 if self.state is not CameraState.STREAMING:  # first frame, or frames again after a stall
                     self._set_state(CameraState.STREAMING, self.display_source)
                 self.last_frame_at = now
@@ -213,12 +235,7 @@ class SourceReader:
                 before = self.mailbox.dropped
                 self.mailbox.put(frame)
                 counters.frames_dropped += self.mailbox.dropped - before
-                if last_arrival:
-                    gap = now - last_arrival
-                    if gap > 0:
-                        inst = 1.0 / gap
-                        self.cam.fps_in = inst if not self.cam.fps_in else 0.9 * self.cam.fps_in + 0.1 * inst
-                last_arrival = now
+                self.cam.frame_rate.tick(now)
             return True
         finally:
             if stream.bad_frames != bad_seen:

@@ -7,13 +7,27 @@ the rows of the batch not yet committed are lost (``flush_interval_s`` seconds o
 write fails (disk full, read-only) the rows stay pending (bounded: the oldest seconds are dropped past
 ``max_pending`` and counted in ``dropped``), ``on_degraded(reason)`` is called, and the writer retries
 each interval; ``on_degraded(None)`` when a write succeeds again.
+
+Small disks: the write-ahead log is checkpointed every ``WAL_AUTOCHECKPOINT_PAGES`` pages (so it is
+reused from its start instead of growing), cut back to ``WAL_LIMIT_BYTES`` after each checkpoint,
+truncated to zero every ``WAL_TRUNCATE_S`` seconds and after every failed write. A reserve file
+(``RESERVE_NAME``, ``RESERVE_BYTES``) is kept in the data dir; when the disk is full it is deleted so
+that the store can still checkpoint, delete old rows and go on writing into the space it freed;
+``on_degraded`` keeps saying so until the reserve is taken again (the disk has room for it twice).
+
+Opening: by default a database that cannot be opened raises ``StoreError``. With ``open_retry`` (a
+function giving the delay before the next try, e.g. ``Backoff.next``) the store starts unopened
+instead: ``on_degraded(reason)`` is called, rows are kept pending, ``query`` raises ``StoreError``,
+and the writer thread retries until the database opens (then ``on_degraded(None)``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
 import math
+import os
 import sqlite3
 import threading
 import time
@@ -26,8 +40,18 @@ from service.types import CameraId, CountSnapshot, HistoryPoint
 log = logging.getLogger(__name__)
 
 DB_NAME = "history.sqlite3"
+RESERVE_NAME = "history.reserve"
+"""The reserve file in the data dir, given up when the disk is full (see the module docstring)."""
+RESERVE_BYTES = 64 * 1024
 RETENTION_CHECK_S = 600.0
 """How often old rows are deleted (seconds)."""
+WAL_AUTOCHECKPOINT_PAGES = 16
+"""A commit that leaves this many pages in the WAL checkpoints it (64 KiB at 4 KiB pages; SQLite's
+default, 1000 pages or about 4 MB, is more than a small data dir holds)."""
+WAL_LIMIT_BYTES = 64 * 1024
+"""``PRAGMA journal_size_limit``: a WAL file longer than this is cut back to it after a checkpoint."""
+WAL_TRUNCATE_S = 60.0
+"""How often the writer runs ``PRAGMA wal_checkpoint(TRUNCATE)`` (the WAL file back to 0 bytes)."""
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS counts (
@@ -52,37 +76,146 @@ class HistoryStore:
         on_degraded: Callable[[str | None], None] | None = None,
         max_pending: int = 100_000,
         clock: Callable[[], float] = time.time,
+        open_retry: Callable[[], float] | None = None,
+        reserve_bytes: int = RESERVE_BYTES,
+        wal_truncate_s: float = WAL_TRUNCATE_S,
     ) -> None:
         self.path = Path(data_dir) / DB_NAME
+        self.reserve_path = Path(data_dir) / RESERVE_NAME
+        self.reserve_bytes = reserve_bytes
         self.retention_s = retention_days * 86_400.0
         self.flush_interval_s = flush_interval_s
+        self.wal_truncate_s = wal_truncate_s
         self.on_degraded = on_degraded
         self.max_pending = max_pending
         self.clock = clock
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._writer = self._connect()
-            self._writer.executescript(SCHEMA)
-        except (OSError, sqlite3.Error) as err:
-            raise StoreError(f"cannot open the history database {self.path}: {err}") from None
+        self.open_retry = open_retry
         self._read_lock = threading.Lock()
-        self._reader = self._connect()
         self._lock = threading.Lock()
         self._pending: dict[tuple[CameraId, int], tuple[int, float]] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="history-writer", daemon=True)
         self._last_retention = 0.0
+        self._last_truncate = time.monotonic()
+        self._writer: sqlite3.Connection | None = None
+        self._reader: sqlite3.Connection | None = None
         self.acknowledged = 0
         self.dropped = 0
         self.failures = 0
+        self.open_attempts = 0
+        self.checkpoints = 0
+        """``wal_checkpoint(TRUNCATE)`` runs that completed (periodic, after errors, after retention)."""
+        self.reserve_releases = 0
+        self.reserve_released = False
+        """The reserve was given up for a full disk and not taken back yet (health stays degraded)."""
         self.degraded: str | None = None
+        self.open_error: str | None = None
+        """Why the database is not open (None once it is)."""
+        try:
+            self._open()
+        except StoreError as err:
+            if open_retry is None:
+                raise
+            self.open_error = str(err)
+            self._set_degraded(f"{err}; retrying")
+
+    @property
+    def opened(self) -> bool:
+        """True once the database is open (always, unless ``open_retry`` is set and opening failed)."""
+        return self._reader is not None
 
     def _connect(self) -> sqlite3.Connection:
         conn = sqlite3.connect(self.path, timeout=5.0, check_same_thread=False, isolation_level=None)
         conn.execute("PRAGMA journal_mode=WAL")
         conn.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: a commit survives a process kill
-        conn.execute("PRAGMA journal_size_limit=4194304")  # the WAL shrinks back to 4 MB after checkpoints
+        conn.execute(f"PRAGMA wal_autocheckpoint={WAL_AUTOCHECKPOINT_PAGES}")  # reuse the WAL, don't grow it
+        conn.execute(f"PRAGMA journal_size_limit={WAL_LIMIT_BYTES}")  # and cut it back after checkpoints
         return conn
+
+    def _open(self) -> None:
+        """Open both connections and the schema; ``StoreError`` on failure (a full disk: once more
+        after giving up the reserve)."""
+        self.open_attempts += 1
+        try:
+            self._open_once()
+        except StoreError as err:
+            if not self._is_full(err.__cause__) or not self._release_reserve():
+                raise
+            self._open_once()
+        self.open_error = None
+        self._take_reserve()
+
+    def _open_once(self) -> None:
+        writer: sqlite3.Connection | None = None
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            writer = self._connect()
+            writer.executescript(SCHEMA)
+            reader = self._connect()
+        except (OSError, sqlite3.Error) as err:
+            if writer is not None:
+                with contextlib.suppress(sqlite3.Error):
+                    writer.close()
+            raise StoreError(f"cannot open the history database {self.path}: {err}") from err
+        self._writer = writer
+        with self._read_lock:
+            self._reader = reader
+
+    # -- the reserve ----------------------------------------------------------------------------
+    @staticmethod
+    def _is_full(err: BaseException | None) -> bool:
+        """Whether ``err`` looks like a full disk (SQLite's FULL or IOERR, or ENOSPC)."""
+        if isinstance(err, OSError):
+            return err.errno in (errno.ENOSPC, errno.EDQUOT)
+        if isinstance(err, sqlite3.Error):
+            code = getattr(err, "sqlite_errorcode", 0) & 0xFF
+            return code in (sqlite3.SQLITE_FULL, sqlite3.SQLITE_IOERR) or "full" in str(err)
+        return False
+
+    def _take_reserve(self) -> bool:
+        """Create the reserve file when it is missing and the disk has room for it twice over."""
+        if self.reserve_bytes <= 0:
+            return False
+        if self.reserve_path.exists():
+            self.reserve_released = False
+            return True
+        try:
+            fs = os.statvfs(self.reserve_path.parent)
+            if fs.f_bavail * fs.f_frsize < 2 * self.reserve_bytes:
+                return False
+            fd = os.open(self.reserve_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            try:
+                try:
+                    os.posix_fallocate(fd, 0, self.reserve_bytes)
+                except OSError as err:
+                    if err.errno not in (errno.EOPNOTSUPP, errno.EINVAL):
+                        raise
+                    os.write(fd, b"\xa5" * self.reserve_bytes)  # no fallocate here: real blocks
+            finally:
+                os.close(fd)
+        except OSError as err:
+            with contextlib.suppress(OSError):
+                self.reserve_path.unlink()
+            log.debug("history reserve not taken: %s", err)
+            return False
+        if self.reserve_released:
+            self.reserve_released = False
+            log.info("disk space is back: history reserve taken again")
+        return True
+
+    def _release_reserve(self) -> bool:
+        """Delete the reserve file (the disk is full); True when there was one."""
+        try:
+            self.reserve_path.unlink()
+        except OSError:
+            return False
+        self.reserve_releases += 1
+        self.reserve_released = True
+        log.warning(
+            "disk full: released the %d KiB history reserve so the store can checkpoint and delete",
+            self.reserve_bytes // 1024,
+        )
+        return True
 
     # -- write side ---------------------------------------------------------------------------
     def start(self) -> None:
@@ -102,13 +235,17 @@ class HistoryStore:
         return len(self._pending)
 
     def flush(self) -> bool:
-        """Commit every pending row now; True on success (rows stay pending on failure)."""
+        """Commit every pending row now; True on success (rows stay pending on failure or while the
+        database is not open)."""
+        writer = self._writer
+        if writer is None:
+            return False
         with self._lock:
             batch, self._pending = self._pending, {}
         if not batch:
             return True
         try:
-            with self._transaction(self._writer) as cur:
+            with self._transaction(writer) as cur:
                 cur.executemany(
                     "INSERT OR REPLACE INTO counts (camera, ts, count, smoothed) VALUES (?, ?, ?, ?)",
                     [(cam, ts, c, s) for (cam, ts), (c, s) in batch.items()],
@@ -122,9 +259,40 @@ class HistoryStore:
                     self.dropped += 1
             self.failures += 1
             self._set_degraded(f"history writes failing: {err}")
+            self._after_write_error(err)
             return False
         self.acknowledged += len(batch)
-        self._set_degraded(None)
+        if self.reserve_released and not self._take_reserve():
+            self._set_degraded(
+                f"disk full: history is writing into its {self.reserve_bytes // 1024} KiB reserve"
+            )
+        else:
+            self._set_degraded(None)
+        return True
+
+    def _after_write_error(self, err: sqlite3.Error) -> None:
+        """Make room: on a full disk give up the reserve and delete expired rows; then truncate the WAL."""
+        if self._is_full(err) and self._release_reserve():
+            self.enforce_retention()  # also truncates the WAL
+        else:
+            self.checkpoint()
+
+    def checkpoint(self) -> bool:
+        """``PRAGMA wal_checkpoint(TRUNCATE)``: copy the WAL into the database and cut it to 0 bytes.
+
+        True when it completed (False while a reader holds an old snapshot, or on an error).
+        """
+        writer = self._writer
+        if writer is None:
+            return False
+        try:
+            busy, _, _ = writer.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchone()
+        except sqlite3.Error as err:
+            log.debug("history checkpoint failed: %s", err)
+            return False
+        if busy:
+            return False
+        self.checkpoints += 1
         return True
 
     def _transaction(self, conn: sqlite3.Connection) -> _Transaction:
@@ -142,33 +310,69 @@ class HistoryStore:
             self.on_degraded(reason)
 
     def enforce_retention(self) -> int:
-        """Delete rows older than the retention period; returns how many went."""
+        """Delete rows older than the retention period and truncate the WAL; returns how many went."""
+        writer = self._writer
+        if writer is None:
+            return 0
         cutoff = int(self.clock() - self.retention_s)
         try:
-            with self._transaction(self._writer) as cur:
+            with self._transaction(writer) as cur:
                 cur.execute("DELETE FROM counts WHERE ts < ?", (cutoff,))
                 removed = cur.rowcount
-            self._writer.execute("PRAGMA wal_checkpoint(TRUNCATE)")
         except sqlite3.Error as err:
             log.warning("history retention failed: %s", err)
+            self.checkpoint()
             return 0
+        self.checkpoint()
+        self._last_truncate = time.monotonic()
         return max(removed, 0)
 
+    def _retry_open(self) -> bool:
+        """Writer thread, store not open: wait ``open_retry()`` seconds and try; False on ``close()``."""
+        assert self.open_retry is not None
+        while self._writer is None:
+            delay = self.open_retry()
+            if self._stop.wait(delay):
+                return False
+            try:
+                self._open()
+            except StoreError as err:
+                self.open_error = str(err)
+                self._set_degraded(f"{err}; retrying")
+                log.debug("history store still not open (try %d): %s", self.open_attempts, err)
+                continue
+            log.info("history store open after %d tries: %s", self.open_attempts, self.path)
+            self._set_degraded(None)
+        return True
+
     def _run(self) -> None:
+        if self._writer is None and not self._retry_open():
+            return
         while not self._stop.wait(self.flush_interval_s):
             self.flush()
             now = time.monotonic()
             if now - self._last_retention > RETENTION_CHECK_S:
                 self._last_retention = now
                 self.enforce_retention()
+            elif now - self._last_truncate > self.wal_truncate_s:
+                self._last_truncate = now
+                self.checkpoint()
 
     def close(self) -> None:
         """Stop the writer, commit what is pending, close the database."""
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(5.0)
+        if self._writer is None:
+            if self._pending:
+                log.warning("history store never opened: %d rows not written", len(self._pending))
+            return
         self.flush()
-        for conn in (self._writer, self._reader):
+        self.checkpoint()
+        with self._read_lock:
+            conns = [c for c in (self._writer, self._reader) if c is not None]
+            self._writer = self._reader = None
+        for conn in conns:
             with contextlib.suppress(sqlite3.Error):
                 conn.close()
 
@@ -183,8 +387,9 @@ class HistoryStore:
         """
         lo, hi = math.ceil(since), math.ceil(until)
         with self._read_lock:
+            reader = self._require_reader()
             if step is None:
-                rows = self._reader.execute(
+                rows = reader.execute(
                     "SELECT ts, count, smoothed, count, count, 1 FROM counts"
                     " WHERE camera = ? AND ts >= ? AND ts < ? ORDER BY ts LIMIT ?",
                     (camera, lo, hi, limit),
@@ -192,7 +397,7 @@ class HistoryStore:
             else:
                 if step <= 0:
                     raise ValueError("step must be positive")
-                rows = self._reader.execute(
+                rows = reader.execute(
                     "SELECT CAST((ts - ?) / ? AS INTEGER) AS b, AVG(count), AVG(smoothed), MIN(count),"
                     " MAX(count), COUNT(*) FROM counts WHERE camera = ? AND ts >= ? AND ts < ?"
                     " GROUP BY b ORDER BY b LIMIT ?",
@@ -213,7 +418,15 @@ class HistoryStore:
 
     def row_count(self) -> int:
         with self._read_lock:
-            return int(self._reader.execute("SELECT COUNT(*) FROM counts").fetchone()[0])
+            return int(self._require_reader().execute("SELECT COUNT(*) FROM counts").fetchone()[0])
+
+    def _require_reader(self) -> sqlite3.Connection:
+        """The read connection (hold ``_read_lock``); ``StoreError`` while the database is not open."""
+        if self._reader is None:
+            if self.open_error is None:
+                raise StoreError("the history database is closed")
+            raise StoreError(f"the history database is not open yet: {self.open_error}")
+        return self._reader
 
 
 class _Transaction:

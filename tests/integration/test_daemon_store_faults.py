@@ -76,7 +76,7 @@ def test_disk_full_degrades_and_recovers(small_disk: Path, tmp_path: Path) -> No
         if daemon.http_port is not None:
             health = httpx.get(f"http://127.0.0.1:{daemon.http_port}/api/v1/health", timeout=5).json()
             assert "store" in str(health)
-        assert store.pending > 0
+        assert store.pending > 0 or store.reserve_released  # failing, or writing into the reserve
         filler.unlink()
         assert wait(lambda: "store" not in daemon.hub.degraded, 20), "history did not recover"
         assert wait(lambda: store.pending <= 2, 5)

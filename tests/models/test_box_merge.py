@@ -9,9 +9,9 @@ import torch
 from models.box_merge import merge_boxes
 from models.boxes import angle_difference
 from models.detector import Detector
+from models.iou import rotated_iou
 from models.net import build_model
-from models.onms import onms
-from models.rotated_iou import rotated_iou
+from models.nms import onms
 
 
 def test_merge_is_the_score_times_iou_weighted_mean_of_the_cluster() -> None:

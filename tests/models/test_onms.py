@@ -1,4 +1,4 @@
-"""ONMS (models.onms) against a slow pure-Python reference of the thesis's Algorithm 1."""
+"""ONMS (models.nms) against a slow pure-Python reference of the thesis's Algorithm 1."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
 from models.boxes import box_corners
-from models.onms import onms
+from models.nms import onms
 
 F64 = torch.float64
 
@@ -77,7 +77,7 @@ def test_float32_matches_the_reference(crowd: tuple[torch.Tensor, torch.Tensor],
     kept = onms(boxes, scores, threshold).tolist()
     reference = reference_onms(boxes, scores, threshold)
     if kept != reference:
-        from models.rotated_iou import rotated_iou
+        from models.iou import rotated_iou
 
         iou = rotated_iou(boxes.double(), boxes.double())
         assert ((iou - threshold).abs() < 1e-4).any()
@@ -179,7 +179,7 @@ def test_mismatched_shapes_are_refused() -> None:
 @settings(max_examples=40, deadline=None)
 @given(crowds(), st.floats(0.05, 0.95))
 def test_numpy_and_torch_kernels_agree(crowd: tuple[torch.Tensor, torch.Tensor], threshold: float) -> None:
-    import models.onms as onms_module
+    import models.nms as onms_module
 
     boxes, scores = crowd
     order = torch.sort(scores, descending=True, stable=True).indices
@@ -195,7 +195,7 @@ def test_numpy_and_torch_kernels_agree(crowd: tuple[torch.Tensor, torch.Tensor],
 
 def test_a_large_crowd_matches_the_torch_kernel() -> None:
     # Enough boxes for several rank blocks (the numpy kernel's first block is N / 5).
-    import models.onms as onms_module
+    import models.nms as onms_module
 
     g = torch.Generator().manual_seed(3)
     people = torch.cat(

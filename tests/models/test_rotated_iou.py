@@ -1,4 +1,4 @@
-"""Exact rotated IoU (models.rotated_iou) against shapely, its invariances and edge cases."""
+"""Exact rotated IoU (models.iou) against shapely, its invariances and edge cases."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
-import models.rotated_iou as rotated
+import models.iou as rotated
 from models.boxes import bounding_radius, box_corners
-from models.rotated_iou import candidate_pairs, rotated_iou, rotated_iou_pairs
+from models.iou import candidate_pairs, rotated_iou, rotated_iou_pairs
 
 F64 = torch.float64
 

@@ -13,7 +13,7 @@ from fastapi.responses import Response, StreamingResponse
 from service.api.context import ApiContext
 from service.api.deps import Camera, Context
 from service.api.errors import ApiError
-from service.api.mjpeg import BOUNDARY, JpegCache, multipart_part
+from service.api.mjpeg import MEDIA_TYPE, JpegCache, MjpegResponse, multipart_part
 from service.api.schemas import error_responses
 
 router = APIRouter(prefix="/api/v1/cameras", tags=["media"])
@@ -46,22 +46,18 @@ async def get_snapshot(cam: Camera, ctx: Context) -> Response:
 
 
 async def _parts(ctx: ApiContext, cache: JpegCache, fps: float, frames: int) -> AsyncIterator[bytes]:
-    key = (cache.camera.info.id, "mjpeg")
-    ctx.clients.now[key] += 1
-    try:
-        last, sent = -1, 0
-        period = 1.0 / fps
-        assert ctx.stopping is not None
-        while not ctx.stopping.is_set() and (frames == 0 or sent < frames):
-            got = await cache.get()
-            if got is not None and got[0] != last:
-                last = got[0]
-                yield multipart_part(got[1])
-                sent += 1
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(ctx.stopping.wait(), period)
-    finally:
-        ctx.clients.now[key] -= 1
+    """One multipart part per new frame, at most ``fps`` a second, until ``frames`` or the service stops."""
+    last, sent = -1, 0
+    period = 1.0 / fps
+    assert ctx.stopping is not None
+    while not ctx.stopping.is_set() and (frames == 0 or sent < frames):
+        got = await cache.get()
+        if got is not None and got[0] != last:
+            last = got[0]
+            yield multipart_part(got[1])
+            sent += 1
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(ctx.stopping.wait(), period)
 
 
 @router.get(
@@ -71,7 +67,7 @@ async def _parts(ctx: ApiContext, cache: JpegCache, fps: float, frames: int) -> 
     responses={
         **error_responses(401, 404, 422, 503),
         200: {
-            "content": {f"multipart/x-mixed-replace; boundary={BOUNDARY}": {}},
+            "content": {MEDIA_TYPE: {}},
             "description": "JPEG parts, one per new frame, at most `fps` per second.",
         },
     },
@@ -84,20 +80,19 @@ async def get_mjpeg_stream(
         int, Query(ge=0, le=1_000_000, description="Stop after this many frames (0: never).")
     ] = 0,
 ) -> StreamingResponse:
-    """The annotated frames as Motion JPEG, a fallback for browsers without Media Source Extensions."""
+    """The annotated frames as Motion JPEG, a fallback for browsers without Media Source Extensions.
+
+    At most ``http.max_video_clients`` at once (503 ``too_many_clients`` with ``Retry-After`` past it;
+    the slot is taken before the 200 goes out); a client that takes no data for
+    ``http.client_send_timeout_s`` is dropped and its slot freed.
+    """
     cache = ctx.jpeg(cam)
     if cam.latest_frame is None:
         raise _no_frame()
-    limit = ctx.config.max_video_clients
-    if ctx.clients.total("mjpeg") >= limit:
-        raise ApiError(
-            503,
-            "too_many_clients",
-            f"too many MJPEG clients (limit {limit}); try again later",
-            {"Retry-After": "5"},
-        )
-    return StreamingResponse(
+    return MjpegResponse(
         _parts(ctx, cache, fps, frames),
-        media_type=f"multipart/x-mixed-replace; boundary={BOUNDARY}",
+        slots=ctx.slots["mjpeg"],
+        camera=cam.info.id,
+        send_timeout=ctx.config.client_send_timeout_s,
         headers={"Cache-Control": "no-store"},
     )

@@ -1,23 +1,34 @@
 """WebSockets: ``.../{id}/events`` (JSON texts) and ``.../{id}/video`` (fMP4 for Media Source Extensions).
 
-Admission, in order: a cross-origin ``Origin`` not in ``cors_origins`` is refused at the handshake
-(HTTP 403; the browser sees close code 1006); then the socket is accepted and closed at once with
-1008 "unauthorized" for a missing/wrong token, 4404 for an unknown camera, 1013 when the video client
-cap is reached. On shutdown every stream is closed with 1012 "service restart".
+Admission, in order: a ``Host`` or ``Origin`` that :mod:`service.api.hosts` refuses is refused at the
+handshake (HTTP 421/403 with a JSON reason; the browser sees close code 1006); then the socket is
+accepted and closed at once with
+1008 "unauthorized" for a missing/wrong token, 4404 for an unknown camera, 1013 when the client cap
+of the kind (``max_video_clients``, ``max_event_clients``) is reached: the slot is reserved before
+the accept, so the cap holds however many handshakes arrive at once. On shutdown every stream is
+closed with 1012 "service restart".
+
+Every send has a deadline (``client_send_timeout_s``): a client that stops reading fills its socket
+buffers (bounded: the transport's 64 KiB high-water mark, then the kernel's), the send waits, and
+past the deadline the stream ends and its slot is freed at once.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 from collections.abc import Callable
 
 from fastapi import APIRouter, WebSocket
 
-from service.api.auth import origin_allowed, token_ok
+from service.api.auth import token_ok
 from service.api.context import ApiContext
 from service.api.fanout import EventsClient, SendQueue, VideoClient
+from service.api.slots import Slot
 from service.hub import CameraHub
+
+log = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/api/v1/cameras")
 
@@ -29,9 +40,6 @@ CLOSE_UNKNOWN_CAMERA = 4404
 
 async def _admit(ws: WebSocket, camera_id: str) -> tuple[ApiContext, CameraHub] | None:
     ctx: ApiContext = ws.app.state.api
-    if not origin_allowed(ws, ctx.config.cors_origins):
-        await ws.close(code=CLOSE_POLICY, reason="origin not allowed")  # before accept: HTTP 403
-        return None
     if ctx.stopping is not None and ctx.stopping.is_set():
         await ws.accept()
         await ws.close(code=CLOSE_SERVICE_RESTART, reason="service restart")
@@ -48,16 +56,49 @@ async def _admit(ws: WebSocket, camera_id: str) -> tuple[ApiContext, CameraHub] 
     return ctx, cam
 
 
-async def _pump(ws: WebSocket, ctx: ApiContext, queue: SendQueue, sent: Callable[[object], None]) -> None:
-    """Send the queue's messages until the client leaves or the service stops."""
+_NOUN = {"video": "video", "events": "event"}
+
+
+async def _reserve(ws: WebSocket, ctx: ApiContext, cam: CameraHub, kind: str) -> Slot | None:
+    """Take a ``kind`` slot for ``cam``, then accept; over the cap: accept and close with 1013."""
+    pool = ctx.slots[kind]
+    slot = pool.try_acquire(cam.info.id)  # no await between the check and the take
+    try:
+        await ws.accept()
+        if slot is None:
+            limit = pool.limit
+            await ws.close(
+                code=CLOSE_TRY_AGAIN,
+                reason=f"too many {_NOUN[kind]} clients (limit {limit}); try again later",
+            )
+    except BaseException:
+        if slot is not None:
+            slot.release()
+        raise
+    return slot
+
+
+class _SendStuck(Exception):
+    """A send to the client made no progress within ``client_send_timeout_s``."""
+
+
+async def _pump(
+    ws: WebSocket, ctx: ApiContext, slot: Slot, queue: SendQueue, sent: Callable[[object], None]
+) -> None:
+    """Send the queue's messages until the client leaves, stops reading, or the service stops."""
+    timeout = ctx.config.client_send_timeout_s
 
     async def send_loop() -> None:
         while True:
             message, tag = await queue.get()
-            if isinstance(message, bytes):
-                await ws.send_bytes(message)
-            else:
-                await ws.send_text(message)
+            try:
+                async with asyncio.timeout(timeout):
+                    if isinstance(message, bytes):
+                        await ws.send_bytes(message)
+                    else:
+                        await ws.send_text(message)
+            except TimeoutError:
+                raise _SendStuck from None
             sent(tag)
 
     async def receive_loop() -> None:  # client messages are ignored; this notices the disconnect
@@ -77,9 +118,20 @@ async def _pump(ws: WebSocket, ctx: ApiContext, queue: SendQueue, sent: Callable
     for task in done:
         if not task.cancelled():
             task.exception()  # a send to a client that has gone: nothing more to do
-    if stop in done:
+    if sender in done and not sender.cancelled() and isinstance(sender.exception(), _SendStuck):
+        # Nothing more can be written (a close frame neither): leave, which frees the slot now;
+        # uvicorn closes the transport, and the kernel (TCP_USER_TIMEOUT) drops the connection.
+        slot.dropped()
+        log.info(
+            "%s client of camera %s dropped: a send made no progress for %.1f s",
+            slot.kind,
+            slot.camera,
+            timeout,
+        )
+    elif stop in done:
         with contextlib.suppress(Exception):
-            await ws.close(code=CLOSE_SERVICE_RESTART, reason="service restart")
+            async with asyncio.timeout(timeout):
+                await ws.close(code=CLOSE_SERVICE_RESTART, reason="service restart")
 
 
 @router.websocket("/{camera_id}/events")
@@ -89,17 +141,17 @@ async def events_socket(ws: WebSocket, camera_id: str, detections: bool = True) 
     if admitted is None:
         return
     ctx, cam = admitted
-    await ws.accept()
-    client = EventsClient(detections)
-    fan = ctx.events(cam)
-    key = (cam.info.id, "events")
-    fan.add(client)
-    ctx.clients.now[key] += 1
-    try:
-        await _pump(ws, ctx, client.queue, lambda _: None)
-    finally:
-        ctx.clients.now[key] -= 1
-        fan.remove(client)
+    slot = await _reserve(ws, ctx, cam, "events")
+    if slot is None:
+        return
+    with slot:
+        client = EventsClient(detections)
+        fan = ctx.events(cam)
+        fan.add(client)
+        try:
+            await _pump(ws, ctx, slot, client.queue, lambda _: None)
+        finally:
+            fan.remove(client)
 
 
 @router.websocket("/{camera_id}/video")
@@ -109,20 +161,14 @@ async def video_socket(ws: WebSocket, camera_id: str) -> None:
     if admitted is None:
         return
     ctx, cam = admitted
-    await ws.accept()
-    limit = ctx.config.max_video_clients
-    if ctx.video_clients >= limit:
-        await ws.close(
-            code=CLOSE_TRY_AGAIN, reason=f"too many video clients (limit {limit}); try again later"
-        )
+    slot = await _reserve(ws, ctx, cam, "video")
+    if slot is None:
         return
-    key = (cam.info.id, "video")
-    ctx.clients.now[key] += 1
-    client = VideoClient(ctx.video_queue_items, ctx.video_queue_bytes)
-    fan = ctx.video(cam)
-    fan.add(client)
-    try:
-        await _pump(ws, ctx, client.queue, client.sent)
-    finally:
-        ctx.clients.now[key] -= 1
-        fan.remove(client)
+    with slot:
+        client = VideoClient(ctx.video_queue_items, ctx.video_queue_bytes)
+        fan = ctx.video(cam)
+        fan.add(client)
+        try:
+            await _pump(ws, ctx, slot, client.queue, client.sent)
+        finally:
+            fan.remove(client)

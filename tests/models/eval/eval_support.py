@@ -1,21 +1,23 @@
-"""Fixtures for the evaluator tests: the pycocotools oracle and small dataset builders."""
+"""Fixtures for the evaluator tests: the pycocotools oracle, small dataset builders, and the real
+labelled frame (``real_gt_path``, from ``tests/support/real_data.py``: skips when it is absent)."""
 
 from __future__ import annotations
 
 import contextlib
 import io
-import os
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-import pytest
 import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))
+
+from real_data import real_gt_path  # noqa: F401 - a fixture, exported to conftest.py
 
 from models.boxes import box_corners
 from models.data.formats import Dataset, DetectionRecord, GroundTruth, ImageRecord
-
-REAL_DIR = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "real"
 
 
 def make_dataset(images: dict, size: tuple[int, int] = (1000, 1000)) -> Dataset:
@@ -112,13 +114,3 @@ def oracle_ap(precision: np.ndarray) -> tuple[float, float, float]:
         return float(p[p > -1].mean()) if (p > -1).any() else -1.0
 
     return mean(precision), mean(precision[0]), mean(precision[5])
-
-
-@pytest.fixture
-def real_gt_path() -> Path:
-    path = REAL_DIR / "ytb_000001.json"
-    if not path.is_file():
-        if os.environ.get("CI"):  # CI has ../shared: a missing file there is a failure, not a skip
-            pytest.fail(f"the real data is missing: {path}")
-        pytest.skip(f"the real frames are missing ({path}: a user's clone has no ../shared)")
-    return path

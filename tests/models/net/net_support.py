@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from models.boxes import box_corners
-from models.rotated_iou import rotated_iou
+from models.iou import rotated_iou
 
 SCENE_SIZE = 256
 

@@ -38,11 +38,25 @@ def test_detector_cli_json_and_draw(
         == 0
     )
     results = json.loads(capsys.readouterr().out)
-    assert results and {r["image_id"] for r in results} == {"scene_a"}
-    assert all(len(r["bbox"]) == 5 and 0.5 <= r["score"] <= 1 for r in results)
+    # Exactly what the library finds on that image with those weights, in its order, rounded.
+    from models.detector import load_detector
+
+    frame = cv2.imread(str(image))
+    assert frame is not None
+    found = load_detector(weights).detect(frame)
+    assert len(found) > 0 and [r["image_id"] for r in results] == ["scene_a"] * len(found)
+    np.testing.assert_allclose([r["bbox"] for r in results], found.boxes, atol=0.006)
+    np.testing.assert_allclose([r["score"] for r in results], found.scores, atol=6e-5)
+    assert min(r["score"] for r in results) >= 0.5  # the weights' counting threshold
+    assert main(["detect", str(image), "--weights", str(weights)]) == 0
+    assert capsys.readouterr().out.strip() == f"scene_a: {len(found)} people"
+    # The drawing: the input with green box outlines (the scene has no green) and the count.
     drawn = cv2.imread(str(tmp_path / "out" / "scene_a.jpg"))
     assert drawn is not None and drawn.shape == (256, 256, 3)
-    assert np.abs(drawn.astype(int) - draw_scene(SCENE_BOXES[0]).astype(int)).sum() > 0
+    green = (drawn[..., 1] > 180) & (drawn[..., 0] < 100) & (drawn[..., 2] < 100)
+    scene = draw_scene(SCENE_BOXES[0])
+    assert not ((scene[..., 1] > 180) & (scene[..., 0] < 100) & (scene[..., 2] < 100)).any()
+    assert green.sum() >= 50
 
 
 @pytest.mark.slow
@@ -122,8 +136,19 @@ def test_detector_bench_runs_and_reports_json(capsys: pytest.CaptureFixture[str]
     assert result["speedup_detect_vs_teacher"] == pytest.approx(
         result["teacher_detect_ms"] / result["detect_ms"]
     )
-    assert isinstance(result["teacher_boxes"], int)
     assert result["variant"] == "sarm-tiny" and result["input_size"] == 128 and result["frame"] == "2048x2048"
-    assert result["detect_ms"] > 0 and result["forward_ms"] > 0 and result["detect_no_merge_ms"] > 0
-    assert isinstance(result["boxes"], int)
+    assert (result["backend"], result["threads"], result["runs"]) == ("torch", 1, 1)
+    assert "reference_forward_ms" not in result  # --no-reference
+    # The counts it reports are those of the network it timed (seed 0, random init) on its frame.
+    from models.detector import Detector
+    from models.net import build_model
+    from service.bench.detector import _frame
+
+    torch.manual_seed(0)
+    model = build_model("sarm-tiny").eval()
+    assert result["parameters"] == sum(p.numel() for p in model.parameters())
+    assert result["boxes"] == len(Detector.from_model(model, input_size=128).detect(_frame()))
+    from models.teacher import load_teacher
+
+    assert result["teacher_boxes"] == len(load_teacher(threads=1).detect(_frame()))
     assert main(["bench", "detector", "--input-size", "100"]) == 2

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 import torch
-from net_support import SCENE_BOXES, SCENE_SIZE, draw_scene, rot90_boxes
+from net_support import SCENE_BOXES, SCENE_SIZE, draw_scene
 
 from models.boxes import angle_difference
 from models.detector import Detections, Detector, load_detector
@@ -31,25 +32,103 @@ def _match(
         assert abs(diff) < angle_deg, (box, found[j])
 
 
-@pytest.mark.slow
-def test_detector_boxes_in_original_pixels_and_turn_with_the_frame(overfitted_tiny) -> None:
-    model, _ = overfitted_tiny
-    detector = Detector.from_model(model, input_size=SCENE_SIZE, conf_threshold=0.3, nms_threshold=0.3)
-    boxes = SCENE_BOXES[0]
-    frame = cv2.resize(draw_scene(boxes), (2 * SCENE_SIZE, 2 * SCENE_SIZE), interpolation=cv2.INTER_LINEAR)
-    big = boxes.copy()
-    big[:, :4] *= 2
-    big[:, :2] += 0.5  # pixel-centre convention of a 2x upscale
+class MarkReader:
+    """A stand-in network whose answer is known exactly: one person from head to feet.
+
+    It finds the single red (head) and green (feet) pixels of each letterboxed input and emits the
+    raw outputs (equation 2) of one confident box whose ``h`` axis runs from head to feet, as long
+    as their distance and half as wide, at level 0, anchor 0; every other slot has confidence
+    ``sigmoid(-20)``. Everything after the forward pass is the detector's own code.
+    """
+
+    name = "marks"
+    STRIDES = (8, 16, 32)
+    ANCHOR = (16.0, 32.0)
+
+    def __call__(self, x: torch.Tensor) -> list[torch.Tensor]:
+        b, _, size, _ = x.shape
+        raw = [torch.zeros(b, 1, size // s, size // s, 6) for s in self.STRIDES]
+        for r in raw:
+            r[..., 5] = -20.0
+        for i in range(b):
+            head, feet = self._mark(x[i], 0), self._mark(x[i], 1)
+            (cx, cy), (dx, dy) = (head + feet) / 2, feet - head
+            h = math.hypot(dx, dy)
+            angle = (math.degrees(math.atan2(-dx, dy)) + 90.0) % 180.0 - 90.0  # h axis (-sin, cos)
+            gx, gy = math.floor(cx / 8), math.floor(cy / 8)
+            off_x, off_y = cx / 8 - gx, cy / 8 - gy
+            assert 0 < off_x < 1 and 0 < off_y < 1, (cx, cy)  # not on a cell edge: logit finite
+            frac = (math.radians(angle) + math.pi) / (2 * math.pi)
+            raw[0][i, 0, gy, gx] = torch.tensor(
+                [
+                    math.log(off_x / (1 - off_x)),
+                    math.log(off_y / (1 - off_y)),
+                    math.log(h / 2 / self.ANCHOR[0]),
+                    math.log(h / self.ANCHOR[1]),
+                    math.log(frac / (1 - frac)),
+                    20.0,
+                ]
+            )
+        return raw
+
+    @staticmethod
+    def _mark(image: torch.Tensor, channel: int) -> np.ndarray:
+        """Centre ``(x, y)`` of the one input pixel that is bright in RGB ``channel`` only."""
+        others = [c for c in range(3) if c != channel]
+        found = (image[channel] > 0.9) & (image[others] < 0.1).all(dim=0)
+        ys, xs = torch.nonzero(found, as_tuple=True)
+        assert len(xs) == 1, f"expected one mark in channel {channel}, found {len(xs)}"
+        return np.array([float(xs[0]) + 0.5, float(ys[0]) + 0.5])
+
+
+def _marked_frame(width: int, height: int, head: tuple[int, int], feet: tuple[int, int]) -> np.ndarray:
+    """A black BGR frame with a red 2x2 block at ``head`` and a green one at ``feet`` (top-left
+    pixel ``(x, y)``, both even, so that a 2x letterbox shrink turns each into one exact pixel)."""
+    frame = np.zeros((height, width, 3), np.uint8)
+    for (x, y), colour in ((head, (0, 0, 255)), (feet, (0, 255, 0))):
+        frame[y : y + 2, x : x + 2] = colour
+    return frame
+
+
+def _person(head: np.ndarray, feet: np.ndarray) -> np.ndarray:
+    """The box from ``head`` to ``feet`` (points in frame pixels), worked out here independently."""
+    d = feet - head
+    angle = (math.degrees(math.atan2(-d[0], d[1])) + 90.0) % 180.0 - 90.0
+    h = float(np.hypot(*d))
+    return np.array([*(head + feet) / 2, h / 2, h, angle])
+
+
+def _same_box(found: np.ndarray, expected: np.ndarray) -> None:
+    np.testing.assert_allclose(found[:4], expected[:4], atol=1e-3)
+    diff = (float(found[4]) - float(expected[4]) + 90.0) % 180.0 - 90.0
+    assert abs(diff) < 1e-3, (found, expected)
+
+
+def test_detector_boxes_in_original_pixels_and_turn_with_the_frame() -> None:
+    meta = WeightsMeta(
+        "marks", "none", 128, [[list(MarkReader.ANCHOR)], [[32.0, 64.0]], [[64.0, 128.0]]], [8, 16, 32]
+    )
+    detector = Detector(MarkReader(), meta, input_size=128, conf_threshold=0.5, nms_threshold=0.3)
+    # 256 x 128: letterboxed at scale 1/2 with 32 rows of padding above and below.
+    frame = _marked_frame(256, 128, head=(80, 20), feet=(104, 60))
+    # Block centres: pixel edges at integers, so the 2x2 block at (80, 20) is centred on (81, 21).
+    expected = _person(np.array([81.0, 21.0]), np.array([105.0, 61.0]))
     found = detector.detect(frame)
-    _match(
-        found.boxes, big, centre_px=6.0, side_rel=0.2, angle_deg=25.0
-    )  # the overfit is good to ~20 deg; a mapping bug is off by 90
+    assert len(found) == 1 and found.scores[0] > 0.99
+    _same_box(found.boxes[0], expected)
+    # Turned a quarter clockwise (128 x 256, padded left and right): a point (x, y) goes to
+    # (H - y, x) with H = 128 the original height, and the angle grows by 90 degrees.
     turned_frame = cv2.rotate(frame, cv2.ROTATE_90_CLOCKWISE)
     turned = detector.detect(turned_frame)
-    _match(
-        turned.boxes, rot90_boxes(found.boxes, frame.shape[0]), centre_px=4.0, side_rel=0.15, angle_deg=25.0
+    assert len(turned) == 1
+    _same_box(
+        turned.boxes[0],
+        np.array([128 - expected[1], expected[0], expected[2], expected[3], expected[4] + 90]),
     )
-    assert np.all(np.diff(found.scores) <= 0)
+    # Both sizes in one batch: each frame maps back through its own letterbox.
+    both = detector.detect_batch([frame, turned_frame])
+    np.testing.assert_array_equal(both[0].boxes, found.boxes)
+    np.testing.assert_array_equal(both[1].boxes, turned.boxes)
 
 
 @pytest.mark.slow

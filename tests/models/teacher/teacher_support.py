@@ -1,24 +1,23 @@
-"""Helpers for the teacher tests: the shipped upright test image and fisheye frames built from it."""
+"""Helpers for the teacher tests: the shipped upright test image and fisheye frames built from it;
+the real frames' folder (``real_dir``, from ``tests/support/real_data.py``: skips when absent)."""
 
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
-import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))
+
+from real_data import real_dir  # noqa: F401 - a fixture, exported to conftest.py
 
 DATA = Path(__file__).resolve().parent / "data"
 ASTRONAUT = DATA / "astronaut.jpg"
 ASTRONAUT_BOX = np.array([10.3, 11.2, 295.9, 413.1])
 """NanoDet's person box on ``astronaut.jpg`` (x1, y1, x2, y2), recorded when the file was made."""
-
-REAL_DIR = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "real"
-needs_real = pytest.mark.skipif(
-    not (REAL_DIR / "ytb_000001.jpg").is_file(),
-    reason=f"the real frames are missing ({REAL_DIR}: a user's clone has no ../shared)",
-)
 
 
 def centred_astronaut() -> tuple[np.ndarray, np.ndarray]:

@@ -10,10 +10,10 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from teacher_support import ASTRONAUT, ASTRONAUT_BOX, REAL_DIR, needs_real, person_in_fisheye
+from teacher_support import ASTRONAUT, ASTRONAUT_BOX, person_in_fisheye
 
 from models.errors import WeightsError
-from models.rotated_iou import rotated_iou
+from models.iou import rotated_iou
 from models.teacher import FisheyeTeacher, TeacherConfig, load_teacher
 from models.teacher.nanodet import NANODET_FILE, NANODET_SHA256, NanoDet, file_sha256
 
@@ -122,12 +122,11 @@ def test_public_api_exports_the_teacher() -> None:
     assert models.load_teacher is load_teacher and models.FisheyeTeacher is FisheyeTeacher
 
 
-@needs_real
-def test_teacher_on_the_real_frames(teacher: FisheyeTeacher) -> None:
+def test_teacher_on_the_real_frames(teacher: FisheyeTeacher, real_dir: Path) -> None:
     """Regression floor on real fisheye frames it never saw (figures in the README)."""
     from models.teacher.measure import measure, real_frames
 
-    result = measure(load_teacher(0.05, threads=1).detect, real_frames(REAL_DIR), conf=teacher.conf_threshold)
+    result = measure(load_teacher(0.05, threads=1).detect, real_frames(real_dir), conf=teacher.conf_threshold)
     assert result["crowded"]["ap50"] >= 0.62
     assert result["sparse"]["ap50"] >= 0.85
     assert result["sparse"]["count_mae"] <= 1.0

@@ -221,8 +221,22 @@ def test_train_bench_times_three_settings_and_checks_its_arguments(
 ) -> None:
     args = ["bench", "train", "--variant", "sarm-tiny", "--input-size", "64", "--batch", "2", "--steps", "1"]
     assert main([*args, "--freeze", "2", "--json"]) == 0
-    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert len(result["seconds_per_step"]) == 3 and all(s > 0 for s in result["seconds_per_step"].values())
-    assert next(iter(result["speedup"].values())) == 1.0
+    lines = capsys.readouterr().out.strip().splitlines()
+    result = json.loads(lines[-1])
+    names = ["baseline (NCHW, all blocks trained)", "channels-last", "channels-last, 2 blocks frozen"]
+    assert list(result["seconds_per_step"]) == names and list(result["speedup"]) == names
+    seconds = result["seconds_per_step"]
+    for name in names[1:]:  # each setting's speed-up is the baseline's step time over its own
+        assert result["speedup"][name] == pytest.approx(seconds[names[0]] / seconds[name])
+    threads = torch.get_num_threads()
+    assert (result["variant"], result["input_size"], result["batch"]) == ("sarm-tiny", 64, 2)
+    assert result["threads"] == threads
+    assert lines[0] == f"training step of sarm-tiny at 64, batch 2, {threads} threads, median of 1 steps"
+    rows = {line[:42].strip(): line[42:].split() for line in lines[2:5]}  # the table, one row a setting
+    assert list(rows) == names
+    for name, (step_s, images_s, speedup) in rows.items():
+        assert float(step_s) == pytest.approx(seconds[name], abs=5e-4)
+        assert float(images_s) == pytest.approx(2 / seconds[name], rel=0.01, abs=0.01)
+        assert speedup == f"{seconds[names[0]] / seconds[name]:.2f}x"
     assert main([*args, "--freeze", "99"]) == 2
     assert "--freeze" in capsys.readouterr().err

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 from api_support import Live, raw_ws_handshake
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
+
+from service.types import CameraState, CameraStatus
 
 TOKEN = "s3cret-token"
 PROTECTED = [
@@ -40,6 +44,26 @@ def test_api_every_route_needs_the_token(secured: Live) -> None:
             sep = "&" if "?" in path else "?"
             assert http.get(f"{path}{sep}token={TOKEN}").status_code in (200, 404), path
         assert http.get("/api/v1/health").status_code == 200  # open by default
+
+
+def test_api_open_health_without_the_token_says_only_up_or_degraded(serve) -> None:  # type: ignore[no-untyped-def]
+    live: Live = serve(token=TOKEN, cameras=2)
+    live.hub.degraded["store"] = "disk full: /var/lib/occupancy"
+    cam1 = live.hub.get("cam1")
+    assert cam1 is not None
+    cam1.status.publish(
+        CameraStatus("cam1", CameraState.FAILED, time.time(), "connection refused by 10.0.0.5")
+    )
+    with live.client() as http:
+        for params in ({}, {"token": "wrong"}):
+            resp = http.get("/api/v1/health", params=params)
+            assert resp.status_code == 200
+            assert resp.json() == {"status": "degraded"}  # no camera ids, states or error details
+            assert "cam" not in resp.text and "10.0.0.5" not in resp.text and "disk" not in resp.text
+        full = http.get("/api/v1/health", headers={"Authorization": f"Bearer {TOKEN}"}).json()
+    assert full["status"] == "degraded" and full["cameras"] == {"cam0": "streaming", "cam1": "failed"}
+    assert full["degraded"]["camera:cam1"] == "failed: connection refused by 10.0.0.5"
+    assert full["degraded"]["store"].startswith("disk full")
 
 
 def test_api_health_and_metrics_openness_is_configurable(serve) -> None:  # type: ignore[no-untyped-def]

@@ -7,6 +7,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import av
 import httpx
@@ -15,6 +16,7 @@ from websockets.sync.client import connect
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))
 import daemon_media as dm
+from daemon_fixtures import wait_until
 
 from service.config.model import CameraConfig, DaemonConfig
 
@@ -49,9 +51,15 @@ def test_api_on_the_real_daemon_counts_history_and_video(daemon, tmp_path: Path)
                 break
             time.sleep(0.2)
         assert isinstance(count["count"], int) and count["timestamp"].endswith("Z")
-        time.sleep(0.6)  # a store flush
-        hist = http.get("/api/v1/cameras/cam0/history", params={"step": 1}).json()
-        assert hist["points"] and hist["points"][0]["samples"] >= 1
+        hist: dict[str, Any] = {"points": []}
+
+        def flushed() -> bool:  # the store flushes every 0.2 s; a loaded machine may take longer
+            nonlocal hist
+            hist = http.get("/api/v1/cameras/cam0/history", params={"step": 1}).json()
+            return bool(hist["points"])
+
+        assert wait_until(flushed, 30), "no history point within 30 s"
+        assert hist["points"][0]["samples"] >= 1
         assert http.get("/api/v1/cameras/cam0/snapshot.jpg").headers["content-type"] == "image/jpeg"
         assert http.get("/api/v1/health").json()["cameras"] == {"cam0": "streaming"}
     fmt = cam.video_format

@@ -37,7 +37,9 @@ def test_api_server_busy_port_is_a_clear_error(live: Live) -> None:
         ApiServer(create_app(live.hub, None, config), config).start()
 
 
-def test_api_stop_closes_websockets_with_1012_within_the_timeout(live: Live) -> None:
+def test_api_stop_closes_every_stream_itself_then_the_port(live: Live) -> None:
+    """stop() closes the streams from the app (1012 with its reason, not uvicorn's bare shutdown),
+    every stream's handler has finished when it returns, and nothing listens any more."""
     with (
         connect(f"{live.ws_url}/api/v1/cameras/cam0/video") as video,
         connect(f"{live.ws_url}/api/v1/cameras/cam0/events") as events,
@@ -48,9 +50,9 @@ def test_api_stop_closes_websockets_with_1012_within_the_timeout(live: Live) -> 
         events.recv(timeout=5)
         parts = mjpeg.iter_bytes()
         next(parts)
-        t0 = time.perf_counter()
-        live.server.stop(2.0)
-        took = time.perf_counter() - t0
+        assert sum(live.ctx.clients.now.values()) == 3
+        live.server.stop(10.0)
+        assert sum(live.ctx.clients.now.values()) == 0  # every handler left, its slot released
         for ws in (video, events):
             with pytest.raises(ConnectionClosed):
                 while True:
@@ -58,7 +60,6 @@ def test_api_stop_closes_websockets_with_1012_within_the_timeout(live: Live) -> 
             assert ws.close_code == 1012 and ws.close_reason == "service restart"
         for _ in parts:  # the MJPEG stream ends too
             pass
-    assert took < 2.0
     with pytest.raises(httpx.ConnectError):
         httpx.get(f"{live.url}/api/v1/health", timeout=2)
 

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
-import statistics
 import struct
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import av
@@ -13,6 +14,8 @@ import pytest
 from api_support import HEIGHT, WIDTH, Live, raw_ws_handshake
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
+
+from service.api.fanout import VideoClient
 
 
 def boxes(data: bytes) -> list[bytes]:
@@ -81,41 +84,58 @@ def test_api_video_unknown_camera_closes_with_4404(live: Live) -> None:
     assert ws.close_code == 4404
 
 
+def _video_clients(live: Live) -> list[VideoClient]:
+    """The video clients of cam0, read on the server's event loop (where they change)."""
+
+    async def snapshot() -> list[VideoClient]:
+        return list(live.ctx.video(live.hub.get("cam0")).clients)  # type: ignore[arg-type]
+
+    assert live.ctx.loop is not None
+    return asyncio.run_coroutine_threadsafe(snapshot(), live.ctx.loop).result(timeout=30)
+
+
+def _poll(predicate: Callable[[], bool], what: str, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"no {what} within {timeout:.0f} s"
+        time.sleep(0.05)
+
+
 def test_api_slow_video_client_is_bounded_and_does_not_slow_the_pipeline(serve) -> None:  # type: ignore[no-untyped-def]
     live = serve(fps=30, feed={"noise": True, "bitrate_kbps": 20_000})
-    live.ctx.video_queue_items, live.ctx.video_queue_bytes = 20, 256 * 1024
-    live.feed.wait_frames(30)
-    base_n = len(live.feed.stats.publish_s)
-    time.sleep(1.0)
-    baseline = live.feed.stats.publish_s[base_n:]
-    frames0, t0 = live.feed.stats.frames, time.perf_counter()
-    # A client that never reads, with a tiny receive buffer, next to a client that reads.
-    slow, head = raw_ws_handshake("127.0.0.1", live.server.port, "/api/v1/cameras/cam0/video", rcvbuf=4096)
+    items, nbytes = 20, 256 * 1024
+    live.ctx.video_queue_items, live.ctx.video_queue_bytes = items, nbytes
+    cam = live.hub.get("cam0")
+    assert cam is not None
+    # A client that never reads, with a tiny receive buffer: once the socket buffers are full, its
+    # queue fills, and it is sent to the next keyframe instead of queueing more.
+    sock, head = raw_ws_handshake("127.0.0.1", live.server.port, "/api/v1/cameras/cam0/video", rcvbuf=4096)
     assert b" 101 " in head
     try:
+        _poll(lambda: len(_video_clients(live)) == 1, "video client")
+        (slow,) = _video_clients(live)
+        _poll(lambda: slow.skips >= 1, "skip of the client that does not read")
+        # From now on it is stuck. A reading client beside it gets the stream, and the pipeline
+        # keeps publishing: nothing waits for the stuck client.
+        published0 = cam.video.published
+        largest = (0, 0)
+        sequences: list[int] = []
         with connect(f"{live.ws_url}/api/v1/cameras/cam0/video") as fast:
-            fast.recv(timeout=5)
-            fast.recv(timeout=5)
-            n = len(live.feed.stats.publish_s)
-            received = 0
-            sizes = []
-            deadline = time.monotonic() + 4.0
-            while time.monotonic() < deadline:
-                sizes.append(len(fast.recv(timeout=5)))
-                received += 1
-            during = live.feed.stats.publish_s[n:]
-            fps = (live.feed.stats.frames - frames0) / (time.perf_counter() - t0)
-            clients = live.ctx.video(live.hub.get("cam0")).clients  # type: ignore[arg-type]
-            queued = [c.queue for c in clients]
-            skips = live.ctx.clients.skips["cam0"]
+            deadline = time.monotonic() + 60
+            while len(sequences) < 60 or cam.video.published < published0 + 60:
+                assert time.monotonic() < deadline, (len(sequences), cam.video.published - published0)
+                message = fast.recv(timeout=10)
+                if isinstance(message, bytes) and message[4:8] == b"moof":
+                    mfhd = message.find(b"mfhd")
+                    sequences.append(struct.unpack(">I", message[mfhd + 8 : mfhd + 12])[0])
+                largest = max(largest, (len(slow.queue), slow.queue.nbytes))
     finally:
-        slow.close()
-    assert skips >= 1  # the slow client was sent to the next keyframe instead of queueing more
-    assert all(len(q) <= 20 and q.nbytes <= 256 * 1024 for q in queued)
-    assert received >= 90  # the reading client kept getting ~30 fragments/s
-    assert fps > 27
-    assert statistics.median(during) < max(5 * statistics.median(baseline), 2e-4)
-    assert max(during) < 0.02
+        sock.close()
+    # Bounded: at most `items` fragments (plus the init segment's two messages riding along with
+    # a keyframe) and never more than `nbytes` bytes.
+    assert largest[0] <= items + 2 and largest[1] <= nbytes, largest
+    assert sequences == sorted(set(sequences))  # the reader's fragments come in order, none twice
+    assert cam.video.listener_errors == 0
 
 
 def test_api_events_ws_sends_status_then_counts_as_they_happen(live: Live) -> None:

@@ -103,3 +103,33 @@ def test_config_check_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert err == f"occupancy config: error: {bad}:4:10: cameras[0].fps: Input should be greater than 0"
     assert main(["config", "check", str(tmp_path / "absent.yaml")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_the_token_is_a_secret_that_is_never_printed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    token = "tok-3f9a7c1e-never-shown"
+    path = tmp_path / "daemon.yaml"
+    path.write_text(f"cameras:\n  - id: a\n    source: x.mp4\nhttp:\n  token: {token}\n")
+    assert main(["config", "check", "--print", str(path)]) == 0
+    printed = capsys.readouterr().out
+    assert token not in printed and "tok-" not in printed
+    assert '"token": "**********"' in printed  # says a token is set, not which
+    assert main(["config", "check", str(path)]) == 0
+    assert token not in capsys.readouterr().out
+
+    config = load_config(path)
+    assert config.http.token is not None and config.http.token.get_secret_value() == token  # still usable
+    for shown in (
+        repr(config),
+        str(config),
+        repr(config.http),
+        str(config.model_dump()),
+        config.model_dump_json(),
+    ):
+        assert token not in shown
+    # the flags keep it (apply_overrides dumps and re-validates the config)
+    out = apply_overrides(config, http="127.0.0.1:9000")
+    assert out.http.token is not None and out.http.token.get_secret_value() == token
+    # an empty token is no token (as an empty OCCUPANCY_TOKEN is)
+    assert parse_config("http: {token: ''}\n").http.token is None

@@ -36,13 +36,19 @@ def test_one_access_unit_per_frame_with_headers_on_every_keyframe() -> None:
 
 
 def test_video_format_matches_the_stream() -> None:
-    encoder, _samples = encode_clip(5)
+    encoder, samples = encode_clip(5)
     fmt = encoder.video_format
     assert fmt is not None and (fmt.width, fmt.height) == (320, 240)
     assert fmt.sps[0] & 0x1F == 7 and fmt.pps[0] & 0x1F == 8
     assert fmt.codec == codec_string(fmt.sps) and fmt.codec.startswith("avc1.")
     assert len(fmt.codec) == len("avc1.42e01f")
-    assert fmt.time_base == pytest.approx(1 / 90000)
+    # The pts unit it reports is the one encode() takes (1/90000 s): frames fed 6000 apart, 1/15 s.
+    assert [s.pts * fmt.time_base for s in samples] == pytest.approx([i / 15 for i in range(5)])
+    # The stream itself declares the rate (H.264 VUI timing, read back by FFmpeg's decoder).
+    decoder = av.CodecContext.create("h264", "r")
+    for s in samples:
+        decoder.decode(av.Packet(s.data))
+    assert decoder.framerate == fmt.fps == 15
 
 
 def test_a_consumer_joining_at_any_keyframe_decodes() -> None:

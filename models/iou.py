@@ -14,7 +14,7 @@ Work is skipped where it cannot matter: pairs whose bounding circles are apart (
 Zero-area boxes (a side <= 0) have IoU 0 with everything, never NaN.
 
 The building blocks (``box_table``, ``table_pairs``, ``intersection_bound``, ``intersection_area``, ``table_iou``) are
-shared with ``models.onms``: a box table holds what the pair computations need per box, computed
+shared with ``models.nms``: a box table holds what the pair computations need per box, computed
 once per box rather than once per pair.
 
 Two kernels sit behind the public ops: the torch one above (any device, in the promoted dtype) and

@@ -2,7 +2,7 @@
 
 By descending score (ties: lower index first), a box is kept unless its rotated IoU with a box
 already kept is at or over the threshold. Only pairs whose bounding circles meet
-(``models.rotated_iou.table_pairs``) and whose cheap IoU upper bound reaches the threshold are
+(``models.iou.table_pairs``) and whose cheap IoU upper bound reaches the threshold are
 considered; the greedy pass then runs in waves, each computing in one vectorised call the exact IoUs
 of the boxes just kept with the boxes still undecided.
 
@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from models.boxes import BOX_DIM
-from models.rotated_iou import (
+from models.iou import (
     _AREA,
     _nonzero,
     box_table,
