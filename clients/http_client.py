@@ -16,8 +16,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from datetime import datetime
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 from urllib.parse import quote, urlencode, urlsplit, urlunsplit
 
 import httpx
@@ -27,6 +26,7 @@ from websockets.sync.client import ClientConnection, connect
 from clients.results import (
     Camera,
     ClientError,
+    Closable,
     Count,
     Detections,
     Event,
@@ -46,7 +46,7 @@ def _check_base_url(base_url: str) -> str:
     return base_url.rstrip("/")
 
 
-class WebSocketStream:
+class WebSocketStream(Closable):
     """An open API WebSocket as an iterator; ``close()`` (any thread) ends the iteration.
 
     A server close other than normal raises :class:`ClientError` with the close code as ``status``
@@ -56,12 +56,6 @@ class WebSocketStream:
     def __init__(self, ws: ClientConnection) -> None:
         self._ws = ws
         self._closed_by_us = False
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def close(self) -> None:
         self._closed_by_us = True
@@ -116,7 +110,7 @@ class VideoStream(WebSocketStream):
                     self.inits += 1
 
 
-class OccupancyClient:
+class OccupancyClient(Closable):
     """The daemon's HTTP API. ``base_url`` like ``http://127.0.0.1:8080``; ``token`` when auth is on."""
 
     def __init__(self, base_url: str, token: str | None = None, *, timeout: float = 5.0) -> None:
@@ -125,14 +119,6 @@ class OccupancyClient:
         self.timeout = timeout
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self._http = httpx.Client(base_url=self.base_url, headers=headers, timeout=timeout, trust_env=False)
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self, kind: type[BaseException] | None, value: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
 
     def close(self) -> None:
         self._http.close()
@@ -145,15 +131,8 @@ class OccupancyClient:
         except httpx.HTTPError as err:
             raise ClientError(0, f"cannot reach {self.base_url}", str(err) or type(err).__name__) from None
         if response.status_code >= 400:
-            reason, detail = f"HTTP {response.status_code}", response.text[:300]
-            try:
-                doc = response.json()
-            except ValueError:
-                doc = None
-            if isinstance(doc, dict):
-                reason = str(doc.get("error", reason))
-                detail = str(doc.get("detail", ""))
-            raise ClientError(response.status_code, reason, detail)
+            status, text = response.status_code, response.text
+            raise ClientError.from_reply(status, text, f"HTTP {status}", text[:300])
         return response
 
     def _json(self, path: str, params: dict[str, Any] | None = None) -> Any:

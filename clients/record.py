@@ -9,30 +9,14 @@
 
 from __future__ import annotations
 
-import re
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
 from clients.results import VideoSample
+from clients.wire import START_CODE, parameter_sets
 
 TIME_BASE = Fraction(1, 90000)
-_START_CODE = re.compile(b"\x00\x00\x01")
-NAL_SPS, NAL_PPS = 7, 8
-
-
-def split_annexb(data: bytes) -> list[bytes]:
-    """An Annex-B byte string -> its NAL units without start codes (3- or 4-byte)."""
-    starts = [m.end() for m in _START_CODE.finditer(data)]
-    units = []
-    for k, begin in enumerate(starts):
-        end = starts[k + 1] - 3 if k + 1 < len(starts) else len(data)
-        unit = data[begin:end]
-        if k + 1 < len(starts):
-            unit = unit.rstrip(b"\x00")  # the zero of a 4-byte start code, trailing zero bytes
-        if unit:
-            units.append(unit)
-    return units
 
 
 class Fmp4Recorder:
@@ -92,9 +76,7 @@ class AnnexBRecorder:
     def _open(self, sample: VideoSample) -> None:
         import av
 
-        units = split_annexb(sample.data)
-        sps = next((u for u in units if u[0] & 0x1F == NAL_SPS), None)
-        pps = next((u for u in units if u[0] & 0x1F == NAL_PPS), None)
+        sps, pps = parameter_sets(sample.data)
         if sps is None or pps is None:
             raise ValueError("the keyframe carries no SPS/PPS: cannot start an MP4")
         decoder = av.CodecContext.create("h264", "r")
@@ -106,7 +88,7 @@ class AnnexBRecorder:
         stream = self._out.add_stream("h264", rate=Fraction(round(self.fps * 1000), 1000))
         stream.width, stream.height = width, height
         stream.time_base = TIME_BASE
-        stream.codec_context.extradata = b"\x00\x00\x00\x01" + sps + b"\x00\x00\x00\x01" + pps
+        stream.codec_context.extradata = START_CODE + sps + START_CODE + pps
         self._stream = stream
         self._first_pts = sample.pts
 

@@ -7,10 +7,11 @@ of the camera's original frame.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, Self
 
 
 class ClientError(Exception):
@@ -31,6 +32,31 @@ class ClientError(Exception):
     def unauthorized(self) -> bool:
         """True for HTTP 401 and for the WebSocket close code 1008."""
         return self.status in (401, 1008)
+
+    @classmethod
+    def from_reply(cls, status: int, text: str, reason: str, detail: str) -> ClientError:
+        """An error reply's body (HTTP or Zenoh): its JSON ``{"error", "detail"}`` when it is such an
+        object, else ``reason`` and ``detail`` as given."""
+        try:
+            doc = json.loads(text)
+        except ValueError:
+            doc = None
+        if isinstance(doc, dict):
+            return cls(status, str(doc.get("error", reason)), str(doc.get("detail", "")))
+        return cls(status, reason, detail)
+
+
+class Closable:
+    """``with`` support for the client's objects: the block's end calls ``close()``."""
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def parse_time(value: Any) -> float | None:

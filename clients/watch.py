@@ -15,15 +15,16 @@ import argparse
 import contextlib
 import math
 import queue
-import random
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
+
+from clients.backoff import Backoff
 
 if TYPE_CHECKING:
     from clients.http_client import OccupancyClient
@@ -121,13 +122,6 @@ Item = tuple[str, Any]
 """``("event", Event)``, ``("offline", camera)``, ``("fatal", WatchError)``, ``("recorded", text)``."""
 
 
-def _backoff() -> Iterator[float]:
-    delay = 0.5
-    while True:
-        yield delay * random.uniform(0.8, 1.2)
-        delay = min(delay * 2, 5.0)
-
-
 class Feeds:
     """Background readers and their shared stop flag; ``close()`` ends them all."""
 
@@ -172,7 +166,7 @@ class Feeds:
 def _http_events(feeds: Feeds, client: OccupancyClient, camera: str) -> None:
     from clients.results import ClientError
 
-    delays = _backoff()
+    delays = Backoff(0.5, 5.0, jitter=0.2)
     while not feeds.stop.is_set():
         try:
             stream = client.events(camera, detections=False)
@@ -184,7 +178,7 @@ def _http_events(feeds: Feeds, client: OccupancyClient, camera: str) -> None:
         try:
             for event in stream:
                 feeds.put(("event", event))
-                delays = _backoff()
+                delays.reset()
         except ClientError as err:
             if err.unauthorized:
                 feeds.put(("fatal", WatchError("the daemon refused the token: pass --token (or a new one)")))

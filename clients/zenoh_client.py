@@ -9,6 +9,7 @@ Keys (``{prefix}`` is ``occupancy`` by default):
 - ``{prefix}/{camera}/video``: one H.264 Annex-B access unit per sample with a 26-byte attachment,
   little-endian ``struct`` ``"<BBqQd"``: version (1), flags (bit 0 keyframe), pts (1/90000 s),
   sequence, wall-clock timestamp (epoch s). Trailing bytes are ignored (later versions append).
+  :mod:`clients.wire` defines it, for the daemon too.
 
     with ZenohOccupancyClient(connect=["tcp/127.0.0.1:7447"]) as zc:
         print(zc.latest_count("cam0"))
@@ -19,17 +20,16 @@ from __future__ import annotations
 import contextlib
 import json
 import queue
-import struct
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from datetime import datetime
-from types import TracebackType
-from typing import Any, Self, TypeVar
+from typing import Any, TypeVar
 
 import zenoh
 
 from clients.results import (
     ClientError,
+    Closable,
     Count,
     CountEvent,
     History,
@@ -39,22 +39,15 @@ from clients.results import (
     parse_status_event,
     time_param,
 )
-
-VIDEO_ATTACHMENT = struct.Struct("<BBqQd")
-VIDEO_ATTACHMENT_VERSION = 1
-FLAG_KEYFRAME = 0x01
+from clients.wire import decode_video_attachment
 
 E = TypeVar("E")
 
 
 def parse_video_attachment(camera: str, data: bytes, attachment: bytes) -> VideoSample:
     """An access unit and its attachment -> :class:`VideoSample`; ``ValueError`` when malformed."""
-    if len(attachment) < VIDEO_ATTACHMENT.size:
-        raise ValueError(f"video attachment has {len(attachment)} bytes, expected {VIDEO_ATTACHMENT.size}")
-    version, flags, pts, sequence, timestamp = VIDEO_ATTACHMENT.unpack_from(attachment)
-    if version != VIDEO_ATTACHMENT_VERSION:
-        raise ValueError(f"video attachment version {version} is not supported")
-    return VideoSample(camera, data, pts, bool(flags & FLAG_KEYFRAME), sequence, timestamp)
+    att = decode_video_attachment(attachment)
+    return VideoSample(camera, data, att.pts, att.keyframe, att.sequence, att.timestamp)
 
 
 def _camera_of(key: str, prefix: str) -> str:
@@ -124,19 +117,13 @@ class _Pump:
             wait = self.ACTIVE_S if self._drain() else min(wait * 2, self.IDLE_S)
 
 
-class Subscription:
+class Subscription(Closable):
     """A declared subscriber whose samples the client's pump delivers; ``close()`` undeclares it."""
 
     def __init__(self, subscriber: Any, pump: _Pump, deliver: Callable[[zenoh.Sample], None]) -> None:
         self._subscriber = subscriber
         self._pump = pump
         pump.add(subscriber, deliver)
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def close(self) -> None:
         self._pump.remove(self._subscriber)
@@ -214,7 +201,7 @@ class VideoSubscription(Subscription):
             yield item
 
 
-class ZenohOccupancyClient:
+class ZenohOccupancyClient(Closable):
     """A Zenoh session (``mode`` client by default) connected to ``connect`` endpoints.
 
     ``connect`` like ``["tcp/127.0.0.1:7447"]`` (a router or the daemon's listen endpoint);
@@ -255,14 +242,6 @@ class ZenohOccupancyClient:
                 0, f"cannot open a zenoh session to {where}", str(err).split(" at /", 1)[0]
             ) from None
 
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self, kind: type[BaseException] | None, value: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
-
     def close(self) -> None:
         self._pump.stop()
         with contextlib.suppress(Exception):
@@ -280,11 +259,7 @@ class ZenohOccupancyClient:
                 docs.append(json.loads(reply.ok.payload.to_string()))
             else:
                 text = reply.err.payload.to_string() if reply.err is not None else ""
-                try:
-                    doc = json.loads(text)
-                except ValueError:
-                    doc = {"error": "error reply", "detail": text}
-                raise ClientError(400, str(doc.get("error", "error reply")), str(doc.get("detail", "")))
+                raise ClientError.from_reply(400, text, "error reply", text)
         return docs
 
     def latest_counts(self, *, timeout: float | None = None) -> list[Count]:

@@ -9,10 +9,12 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 
-# opencv-python-headless still links GLib's threads library; nothing else comes from apt
-# (PyAV's wheels bundle FFmpeg and libx264).
+# opencv-python-headless still links GLib's threads library (PyAV's wheels bundle FFmpeg and
+# libx264). The RTSP server (rtsp.enabled) is GStreamer's gst-rtsp-server run by Debian's
+# /usr/bin/python3 with python3-gi (rtsp.python), beside this image's Python.
 RUN apt-get update \
     && apt-get install -y --no-install-recommends libglib2.0-0 \
+       python3-gi gir1.2-gst-rtsp-server-1.0 gstreamer1.0-plugins-base gstreamer1.0-plugins-good \
     && rm -rf /var/lib/apt/lists/*
 
 # The CPU build of PyTorch first (its own index), so that installing the project finds it satisfied.
@@ -33,8 +35,9 @@ RUN groupadd --system --gid 10001 occupancy \
 VOLUME ["/var/lib/occupancy"]
 USER 10001:10001
 
-# 8080: HTTP API and web pages; 7447: Zenoh, when the daemon listens (peer or router mode).
-EXPOSE 8080 7447
+# 8080: HTTP API and web pages; 7447: Zenoh, when the daemon listens (peer or router mode);
+# 8554: RTSP, when rtsp.enabled (set rtsp.host: 0.0.0.0 in the config, or --rtsp 0.0.0.0:8554).
+EXPOSE 8080 7447 8554
 
 # No curl in the slim image: the health check is Python's urllib against the open health route.
 HEALTHCHECK --interval=30s --timeout=5s --start-period=120s --retries=3 \

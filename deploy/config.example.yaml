@@ -27,6 +27,23 @@ cameras:                          # the cameras; ids must be unique
     reconnect_max_s: 30.0         # longest reconnect delay
     max_failures: null            # failed opens in a row before 'failed' (null: retry forever
                                   # for live sources, 3 for files and image sequences)
+    zones:                        # named regions: people inside (box centres) and their dwell times
+      - id: desk                  # letters, digits, '-' and '_'; unique per camera
+        type: polygon             # polygon: points; circle: cx, cy, r (the camera's own pixels)
+        points: [[300, 300], [900, 300], [900, 700], [300, 700]]
+    lines:                        # named counting lines (doorways) with in/out totals
+      - id: door
+        points: [[40, 900], [40, 1150]]   # two different points in the camera's own pixels
+        in_side: right            # left | right of the first point -> second, as seen on the image
+    tracking:                     # people tracked across frames (models.track)
+      enabled: true               # track ids on boxes, zones and lines; false: plain per-frame boxes
+      count: detections           # detections: boxes of each pass inside the ROI (default);
+                                  # tracks: confirmed tracks inside the ROI (steadier)
+      hold_passes: 5              # count tracks: a track missed this many passes still counts
+      confirm_hits: 2             # matched passes before a new track is confirmed (and gets an id)
+      max_lost: 30                # passes a track survives unseen before it is dropped
+      line_hysteresis_px: 6.0     # dead band either side of a line: jitter in it never counts
+      zone_exit_after_s: 2.0      # unseen this long: the person has left the zone
   - id: meeting
     source: /var/lib/occupancy/meeting.mp4
     loop: true
@@ -103,6 +120,20 @@ store:                            # SQLite count history in data_dir (WAL)
   retention_days: 30              # rows older than this are deleted
   flush_interval_s: 1.0           # rows are committed in one batch this often; a SIGKILL loses at
                                   # most this long of counts (nothing on SIGTERM)
+
+hls:                              # HLS for players without MSE (Safari before iOS 17.1, TVs, VLC)
+  enabled: true                   # GET /api/v1/cameras/{id}/hls/index.m3u8
+  segment_s: 1.0                  # shortest segment; it ends at a keyframe (whole GOPs: see video.gop)
+  part_s: 0.2                     # Low-Latency HLS partial segments at most this long; 0: off
+  playlist_segments: 6            # segments listed (sliding window)
+  idle_stop_s: 30.0               # stop cutting a camera's segments this long after the last request
+
+rtsp:                             # rtsp://HOST:PORT/{camera} (VLC, ffmpeg, NVRs, Home Assistant)
+  enabled: false                  # or: occupancy serve --rtsp HOST:PORT
+  # host: 0.0.0.0                 # address to bind; http.host when unset
+  port: 8554
+  user: occupancy                 # with http.token set: RTSP basic auth, this user, the token as password
+  python: /usr/bin/python3        # runs gst-rtsp-server (apt: python3-gi gir1.2-gst-rtsp-server-1.0)
 
 data_dir: ./occupancy-data        # writable folder for history.sqlite3
 log_level: info                   # debug | info | warning | error

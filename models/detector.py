@@ -200,8 +200,22 @@ def load_detector(
             f"{path}: does not fit variant {meta.variant!r}: {' '.join(str(err).split())[:200]}"
         ) from None
     size = input_size or meta.input_size
+    backend_ = make_backend(backend, model, size, device)
+    return _detector(backend_, meta, size, conf_threshold, nms_threshold, mask_disc, box_merge)
+
+
+def _detector(
+    backend: Backend,
+    meta: WeightsMeta,
+    size: int,
+    conf_threshold: float | None,
+    nms_threshold: float | None,
+    mask_disc: bool,
+    box_merge: bool,
+) -> Detector:
+    """A ``Detector`` over ``backend``; thresholds left ``None`` come from the weights' ``meta``."""
     return Detector(
-        make_backend(backend, model, size, device),
+        backend,
         meta,
         input_size=size,
         conf_threshold=meta.conf_threshold if conf_threshold is None else conf_threshold,
@@ -235,12 +249,5 @@ def _load_onnx(
     size = onnx_input_size(path)
     if input_size is not None and input_size != size:
         raise WeightsError(f"{path}: exported for input size {size}, not {input_size}; re-export it")
-    return Detector(
-        OnnxRuntimeBackend(path, device=device),
-        meta,
-        input_size=size,
-        conf_threshold=meta.conf_threshold if conf_threshold is None else conf_threshold,
-        nms_threshold=meta.nms_threshold if nms_threshold is None else nms_threshold,
-        mask_disc=mask_disc,
-        box_merge=box_merge,
-    )
+    backend_ = OnnxRuntimeBackend(path, device=device)
+    return _detector(backend_, meta, size, conf_threshold, nms_threshold, mask_disc, box_merge)

@@ -1,4 +1,4 @@
-"""Errors raised by the detector library. The CLI turns ``DataError`` into exit code 2."""
+"""Errors raised by the detector library. The ``occupancy`` CLI turns any ``ModelsError`` into exit code 2."""
 
 from __future__ import annotations
 
@@ -22,3 +22,10 @@ class DataError(ModelsError, ValueError):
 
 class WeightsError(ModelsError, ValueError):
     """A weights file that is corrupt, of another variant, or otherwise unusable."""
+
+
+class UsageError(ModelsError, ValueError):
+    """Bad usage of a model tool (``occupancy train``, ``bench detector``...): a flag or a path.
+
+    The ``occupancy`` CLI prints it as one line and exits 2, as it does the daemon's own ``UsageError``.
+    """

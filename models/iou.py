@@ -28,11 +28,15 @@ with an upper and a lower bound of the intersection. The tests check that the ke
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 import torch
 
 from models.boxes import BOX_DIM
+
+_Table = TypeVar("_Table", torch.Tensor, np.ndarray)
 
 _MAX_VERTICES = 8
 """The intersection of two convex quadrilaterals has at most 8 vertices."""
@@ -44,11 +48,16 @@ _DENSE_CHUNK = 1 << 22
 _CX, _CY, _HW, _HH, _COS, _SIN, _AREA, _RADIUS = range(8)
 
 
-def _nonzero(mask: torch.Tensor) -> torch.Tensor:
+def nonzero_indices(mask: torch.Tensor) -> torch.Tensor:
     """Indices of the true entries of a 1-D bool tensor -> ``[P]`` long (numpy's is far faster on CPU)."""
     if mask.device.type == "cpu":
         return torch.from_numpy(np.flatnonzero(mask.numpy()))
     return mask.nonzero().squeeze(1)
+
+
+def table_area(table: _Table) -> _Table:
+    """The areas of a box table's boxes (torch or numpy table: its area row), ``[N]``."""
+    return table[_AREA]
 
 
 def _repeat(values: torch.Tensor, counts: torch.Tensor) -> torch.Tensor:
@@ -107,15 +116,29 @@ def intersection_bound(ta: torch.Tensor, tb: torch.Tensor) -> torch.Tensor:
     separating axis (two rectangles need only their four side directions).
     """
     ux, uy, cos, sin = _relative(ta, tb)
-    cos, sin = cos.abs(), sin.abs()
+    return torch.minimum(*_containments(ta, tb, ux, uy, cos.abs(), sin.abs(), _overlap_1d))
+
+
+def _containments(
+    ta: _Table,
+    tb: _Table,
+    ux: _Table,
+    uy: _Table,
+    cos: _Table,
+    sin: _Table,
+    overlap: Callable[[_Table, _Table, _Table], _Table],
+) -> tuple[_Table, _Table]:
+    """Both kernels' bound: the overlap of ``a`` with the upright box around ``b`` in ``a``'s frame,
+    and the other way round (``ux, uy``: b's centre in a's frame; ``cos, sin``: the relative turn's,
+    absolute values). ``overlap`` is the kernel's :func:`_overlap_1d`."""
     hwa, hha, hwb, hhb = ta[_HW], ta[_HH], tb[_HW], tb[_HH]
-    in_a = _overlap_1d(ux, hwb * cos + hhb * sin, hwa) * _overlap_1d(uy, hwb * sin + hhb * cos, hha)
+    in_a = overlap(ux, hwb * cos + hhb * sin, hwa) * overlap(uy, hwb * sin + hhb * cos, hha)
     # a's centre in b's frame (the relative turn's |cos|, |sin| are the same both ways).
     dx, dy = ta[_CX] - tb[_CX], ta[_CY] - tb[_CY]
     vx = dx * tb[_COS] + dy * tb[_SIN]
     vy = dy * tb[_COS] - dx * tb[_SIN]
-    in_b = _overlap_1d(vx, hwa * cos + hha * sin, hwb) * _overlap_1d(vy, hwa * sin + hha * cos, hhb)
-    return torch.minimum(in_a, in_b)
+    in_b = overlap(vx, hwa * cos + hha * sin, hwb) * overlap(vy, hwa * sin + hha * cos, hhb)
+    return in_a, in_b
 
 
 def _clip_axis(
@@ -199,7 +222,7 @@ def table_iou(ta: torch.Tensor, tb: torch.Tensor) -> torch.Tensor:
     """
     iou = ta.new_zeros(ta.shape[1])
     area_a, area_b = ta[_AREA], tb[_AREA]
-    index = _nonzero((area_a > 0) & (area_b > 0) & (intersection_bound(ta, tb) > 0))
+    index = nonzero_indices((area_a > 0) & (area_b > 0) & (intersection_bound(ta, tb) > 0))
     if index.numel() == 0:
         return iou
     if index.numel() < ta.shape[1]:
@@ -245,7 +268,7 @@ def _torch_rotated_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         dy = part[_CY, :, None] - tb[_CY, None, :]
         reach = part[_RADIUS, :, None] + tb[_RADIUS, None, :]
         near = (dx * dx + dy * dy <= reach * reach) & (part[_AREA, :, None] > 0) & (tb[_AREA, None, :] > 0)
-        flat = _nonzero(near.view(-1))
+        flat = nonzero_indices(near.view(-1))
         if flat.numel():
             iou = table_iou(part.index_select(1, flat // m), tb.index_select(1, flat % m))
             out.view(-1).index_copy_(0, flat + start * m, iou)
@@ -295,7 +318,7 @@ def table_pairs(table: torch.Tensor, min_iou: float = 0.0) -> tuple[torch.Tensor
     """
     empty = torch.empty(0, dtype=torch.long, device=table.device)
     table = table.detach()
-    alive = _nonzero(table[_AREA] > 0)
+    alive = nonzero_indices(table[_AREA] > 0)
     if alive.numel() < 2:
         return empty, empty
     live = table.index_select(1, alive)
@@ -339,7 +362,7 @@ def table_pairs(table: torch.Tensor, min_iou: float = 0.0) -> tuple[torch.Tensor
     dx, dy, reach = own[0] - other[0], own[1] - other[1], own[2] + other[2]
     if shrink > 0:
         reach = (reach - shrink * (own[3] + other[3]) / torch.minimum(own[2], other[2])).clamp(min=0)
-    near = _nonzero(dx * dx + dy * dy <= reach * reach)
+    near = nonzero_indices(dx * dx + dy * dy <= reach * reach)
     i = alive.index_select(0, first.index_select(0, near))
     j = alive.index_select(0, second.index_select(0, near))
     return torch.minimum(i, j), torch.maximum(i, j)
@@ -448,13 +471,7 @@ def np_intersection_bound(ta: Array, tb: Array) -> Array:
 
 
 def _np_upper(ta: Array, tb: Array, ux: Array, uy: Array, cos: Array, sin: Array) -> Array:
-    hwa, hha, hwb, hhb = ta[_HW], ta[_HH], tb[_HW], tb[_HH]
-    in_a = _np_overlap_1d(ux, hwb * cos + hhb * sin, hwa) * _np_overlap_1d(uy, hwb * sin + hhb * cos, hha)
-    dx, dy = ta[_CX] - tb[_CX], ta[_CY] - tb[_CY]
-    vx = dx * tb[_COS] + dy * tb[_SIN]
-    vy = dy * tb[_COS] - dx * tb[_SIN]
-    in_b = _np_overlap_1d(vx, hwa * cos + hha * sin, hwb) * _np_overlap_1d(vy, hwa * sin + hha * cos, hhb)
-    return np.minimum(in_a, in_b)
+    return np.minimum(*_containments(ta, tb, ux, uy, cos, sin, _np_overlap_1d))
 
 
 def np_intersection_bounds(ta: Array, tb: Array) -> tuple[Array, Array]:

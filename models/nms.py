@@ -21,16 +21,16 @@ import torch
 
 from models.boxes import BOX_DIM
 from models.iou import (
-    _AREA,
-    _nonzero,
     box_table,
     intersection_area,
     intersection_bound,
+    nonzero_indices,
     np_box_table,
     np_intersection_area,
     np_intersection_bound,
     np_intersection_bounds,
     np_near_pairs,
+    table_area,
     table_pairs,
 )
 
@@ -120,8 +120,8 @@ def _suppressing_candidates(table: torch.Tensor, threshold: float) -> tuple[torc
         return first, second
     ta, tb = table.index_select(1, first), table.index_select(1, second)
     bound = intersection_bound(ta, tb)
-    union = ta[_AREA] + tb[_AREA] - bound
-    possible = _nonzero(bound >= (threshold - _BOUND_MARGIN) * union)
+    union = table_area(ta) + table_area(tb) - bound
+    possible = nonzero_indices(bound >= (threshold - _BOUND_MARGIN) * union)
     return first.index_select(0, possible), second.index_select(0, possible)
 
 
@@ -145,20 +145,20 @@ def _decide_in_waves(
     while True:
         ready = ~decided & (waiting == 0)
         decided |= ready
-        live = _nonzero(ready.index_select(0, first) & ~decided.index_select(0, second))
+        live = nonzero_indices(ready.index_select(0, first) & ~decided.index_select(0, second))
         if live.numel():
             i, j = first.index_select(0, live), second.index_select(0, live)
             # Every edge here has a positive intersection bound and both areas > 0: clip directly.
             ta, tb = table.index_select(1, i), table.index_select(1, j)
             inter = intersection_area(ta, tb)
-            iou = inter / (ta[_AREA] + tb[_AREA] - inter)
-            hit = j.index_select(0, _nonzero(iou >= threshold))
+            iou = inter / (table_area(ta) + table_area(tb) - inter)
+            hit = j.index_select(0, nonzero_indices(iou >= threshold))
             suppressed[hit] = True
             decided[hit] = True
         if bool(decided.all()):
             return
         waiting = torch.bincount(
-            second.index_select(0, _nonzero(~decided.index_select(0, first))), minlength=n
+            second.index_select(0, nonzero_indices(~decided.index_select(0, first))), minlength=n
         )
 
 
@@ -168,7 +168,7 @@ def _np_suppressing_pairs(
     """Of the pairs ``(first, second)``, the positions of those whose IoU bound reaches ``threshold``."""
     ta, tb = np.take(table, first, axis=1), np.take(table, second, axis=1)
     bound = np_intersection_bound(ta, tb)
-    return np.flatnonzero(bound >= (threshold - _BOUND_MARGIN) * (ta[_AREA] + tb[_AREA] - bound))
+    return np.flatnonzero(bound >= (threshold - _BOUND_MARGIN) * (table_area(ta) + table_area(tb) - bound))
 
 
 def _np_reach(ta: np.ndarray, tb: np.ndarray, threshold: float) -> np.ndarray:
@@ -177,7 +177,7 @@ def _np_reach(ta: np.ndarray, tb: np.ndarray, threshold: float) -> np.ndarray:
     The intersection's bounds settle most pairs; only the rest are clipped exactly.
     """
     upper, lower = np_intersection_bounds(ta, tb)
-    total = ta[_AREA] + tb[_AREA]
+    total = table_area(ta) + table_area(tb)
     sure = lower >= threshold * (total - lower)
     open_ = ~sure & (upper >= (threshold - _BOUND_MARGIN) * (total - upper))
     index = np.flatnonzero(open_)
@@ -203,7 +203,7 @@ def _np_onms(boxes: np.ndarray, threshold: float) -> np.ndarray:
     n = boxes.shape[0]
     table = np_box_table(boxes)
     suppressed = np.zeros(n, dtype=bool)
-    live = table[_AREA] > 0  # zero-area boxes are kept and never suppress
+    live = table_area(table) > 0  # zero-area boxes are kept and never suppress
     kept = np.empty(0, dtype=np.int64)
     first_block = min(n, max(_FIRST_BLOCK, n // 5))
     for start, stop in ((0, first_block), (first_block, n)):
@@ -245,7 +245,7 @@ def _np_waves(
             i, j = first[live], second[live]
             ta, tb = np.take(table, i, axis=1), np.take(table, j, axis=1)  # the bound passed: clip directly
             inter = np_intersection_area(ta, tb)
-            hit = j[inter >= threshold * (ta[_AREA] + tb[_AREA] - inter)]
+            hit = j[inter >= threshold * (table_area(ta) + table_area(tb) - inter)]
             suppressed[hit] = True
             decided[hit] = True
         open_ = ~(decided[first] | decided[second])

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
-import os
-import tempfile
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -23,6 +21,7 @@ import torch
 from torch import nn
 
 from models.errors import WeightsError
+from models.files import atomic_write
 
 FORMAT = "fisheye-occupancy-weights"
 FORMAT_VERSION = 1
@@ -117,16 +116,8 @@ def save_weights(path: str | Path, model: nn.Module, meta: WeightsMeta, *, half:
     created = meta.created or dt.datetime.now(dt.UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
     meta = replace(meta, created=created, sha256=state_checksum(state))
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save({"format": FORMAT, "meta": asdict(meta), "state_dict": state}, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    doc = {"format": FORMAT, "meta": asdict(meta), "state_dict": state}
+    atomic_write(path, lambda fh: torch.save(doc, fh), binary=True)
     return meta
 
 

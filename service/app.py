@@ -20,14 +20,14 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from pydantic import SecretStr
-
+from clients.backoff import Backoff
+from service.config.load import resolve_token
 from service.config.model import DaemonConfig
-from service.errors import OccupancyError, UsageError
+from service.errors import OccupancyError, StoreError, UsageError
 from service.hub import Hub
 from service.pipeline import BatchDetector, Pipeline
 from service.reload import WeightsWatcher
-from service.sources import Backoff, SourceReader, StallWatchdog, redact_url
+from service.sources import SourceReader, StallWatchdog, redact_url
 from service.store import HistoryStore
 from service.systemd_notify import SystemdNotifier
 from service.types import CameraInfo, CameraState
@@ -132,6 +132,8 @@ class Daemon:
         self.api_server: Any = None
         self.weights_watcher: WeightsWatcher | None = None
         self.zenoh: Any = None
+        self.rtsp: Any = None
+        """The RTSP publisher (``service.publishers.rtsp.RtspPublisher``) once serving, else None."""
         self._parts: list[_Part] = []
         self._stopped = threading.Event()
         self._started = False
@@ -139,8 +141,7 @@ class Daemon:
     # -- start --------------------------------------------------------------------------------
     def start(self) -> Daemon:
         cfg = self.config
-        if cfg.http.token is None and os.environ.get("OCCUPANCY_TOKEN", "").strip():
-            cfg.http.token = SecretStr(os.environ["OCCUPANCY_TOKEN"].strip())  # never printed
+        cfg.http.token = resolve_token(cfg.http)  # the environment's wins, as in the API; never printed
         detector = self._detector or load_configured_detector(cfg)
         own = {c.id: load_configured_detector(cfg, c.weights) for c in self.cameras if c.weights is not None}
         self._start_store()
@@ -154,6 +155,7 @@ class Daemon:
             sinks=sinks,
             nice=cfg.frame_path_nice,
             camera_detectors=own,
+            line_totals=self._stored_line_totals(),
         )
         self._start_weights_watcher()
         input_size = int(getattr(detector, "input_size", 0) or 0)
@@ -176,6 +178,7 @@ class Daemon:
                 self._start_zenoh()
             if cfg.http.enabled:
                 self._start_http()
+            self._start_rtsp()
         except BaseException:
             self.stop()
             raise
@@ -209,6 +212,16 @@ class Daemon:
         if self.weights_watcher is not None:
             self.weights_watcher.reload()
 
+    def _stored_line_totals(self) -> dict[str, dict[str, tuple[int, int]]]:
+        """The counting lines' in/out totals from the history database (empty when there is none)."""
+        if self.store is None:
+            return {}
+        try:
+            return self.store.line_totals()
+        except StoreError as err:
+            log.warning("line totals not restored: %s", err)
+            return {}
+
     def _start_store(self) -> None:
         store_cfg = self.config.store
         if not store_cfg.enabled:
@@ -241,6 +254,33 @@ class Daemon:
         self.zenoh.start()
         self._parts.append(_Part("zenoh", self.zenoh.close))
 
+    def _start_rtsp(self) -> None:
+        """The RTSP server when ``rtsp.enabled``; when it cannot run, the daemon goes on without it
+        (the log and ``/health`` say why: ``outputs.rtsp`` and ``degraded.rtsp``)."""
+        cfg = self.config
+        self.hub.outputs["hls"] = (
+            "on: /api/v1/cameras/{camera}/hls/index.m3u8"
+            if cfg.hls.enabled and cfg.http.enabled
+            else "off: " + ("http.enabled is false" if not cfg.http.enabled else "hls.enabled is false")
+        )
+        if not cfg.rtsp.enabled:
+            self.hub.outputs["rtsp"] = "off: not enabled (rtsp.enabled, or occupancy serve --rtsp HOST:PORT)"
+            log.info("RTSP is off: not enabled (rtsp.enabled in the config, or --rtsp HOST:PORT)")
+            return
+        from service.publishers.rtsp import RtspPublisher, RtspUnavailable
+
+        host = cfg.rtsp.host or cfg.http.host
+        publisher = RtspPublisher(self.hub, cfg.rtsp, host, cfg.http.token)
+        try:
+            publisher.start()
+        except RtspUnavailable as err:
+            log.warning("RTSP is off: %s", err)
+            self.hub.outputs["rtsp"] = f"off: {err}"
+            self.hub.degraded["rtsp"] = str(err)
+            return
+        self.rtsp = publisher  # it keeps hub.outputs["rtsp"] up to date from here on
+        self._parts.append(_Part("rtsp", publisher.close))
+
     def _start_http(self) -> None:
         try:
             api = importlib.import_module("service.api")
@@ -255,6 +295,7 @@ class Daemon:
             self.config.http,
             web_root=web_root(),
             jpeg_quality=self.config.video.jpeg_quality,
+            hls_config=self.config.hls,
         )
         self.api_server = server_module.ApiServer(app, self.config.http)
         try:
@@ -287,7 +328,7 @@ class Daemon:
             self.pipeline.join(max(0.0, threads_deadline - time.monotonic()))
         for reader in self.readers:  # a reader blocked in a read returns at its socket timeout
             reader.join(max(0.0, threads_deadline - time.monotonic()))
-        order = {"store": 0, "zenoh": 1, "http": 2}
+        order = {"store": 0, "zenoh": 1, "rtsp": 2, "http": 3}
         for part in sorted(self._parts, key=lambda p: order.get(p.name, 3)):
             try:
                 part.stop()

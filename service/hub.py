@@ -207,6 +207,9 @@ class Hub:
         self._cameras: dict[CameraId, CameraHub] = {c.id: CameraHub(c) for c in cameras}
         self.degraded: dict[str, str] = {}
         """Parts that are not working fully, ``{"store": "disk full: ..."}``; empty when healthy."""
+        self.outputs: dict[str, str] = {}
+        """Optional outputs and their state for ``/health``: ``{"rtsp": "rtsp://host:8554/{camera}"}``,
+        ``{"rtsp": "off: rtsp.enabled is false"}``."""
         self.zenoh_link: ZenohLink | None = None
         """The Zenoh publisher's link (set by it; None while Zenoh is off or not started)."""
 

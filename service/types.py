@@ -67,13 +67,48 @@ class CameraState(enum.StrEnum):
 
 @dataclass(frozen=True, slots=True)
 class Detection:
-    """One person: ``box`` is ``(cx, cy, w, h, degrees clockwise)`` in original pixels."""
+    """One person: ``box`` is ``(cx, cy, w, h, degrees clockwise)`` in original pixels; ``track_id``
+    the person's confirmed track (None when tracking is off or the track is not confirmed yet)."""
 
     box: tuple[float, float, float, float, float]
     score: float
+    track_id: int | None = None
 
     def to_json(self) -> dict[str, object]:
-        return {"bbox": [round(v, 2) for v in self.box], "score": round(self.score, 4)}
+        doc: dict[str, object] = {"bbox": [round(v, 2) for v in self.box], "score": round(self.score, 4)}
+        if self.track_id is not None:
+            doc["track_id"] = self.track_id
+        return doc
+
+
+@dataclass(frozen=True, slots=True)
+class ZoneFigure:
+    """One zone at one pass: ``count`` tracked people inside, their dwell times in seconds."""
+
+    zone: str
+    count: int
+    mean_dwell_s: float
+    max_dwell_s: float
+    track_ids: tuple[int, ...] = ()
+
+    def to_json(self) -> dict[str, object]:
+        return {"zone": self.zone, "count": self.count, "mean_dwell_s": round(self.mean_dwell_s, 2),
+                "max_dwell_s": round(self.max_dwell_s, 2), "track_ids": list(self.track_ids)}  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class LineFigure:
+    """One counting line at one pass: in/out totals and the crossings of this pass (``"in"``/``"out"``)."""
+
+    line: str
+    total_in: int
+    total_out: int
+    crossings: tuple[tuple[int, str], ...] = ()
+    """``(track id, direction)`` of the crossings completed in this pass."""
+
+    def to_json(self) -> dict[str, object]:
+        return {"line": self.line, "in": self.total_in, "out": self.total_out,
+                "crossings": [{"track_id": t, "direction": d} for t, d in self.crossings]}  # fmt: skip
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +127,10 @@ class CountSnapshot:
     frame: int
     detections: tuple[Detection, ...] = ()
     latency_s: float = 0.0
+    zones: tuple[ZoneFigure, ...] = ()
+    """The camera's zones at this pass (empty without tracking or zones)."""
+    lines: tuple[LineFigure, ...] = ()
+    """The camera's counting lines at this pass (empty without tracking or lines)."""
 
     def count_json(self) -> dict[str, object]:
         """The contract's count document: ``{"v", "camera", "count", "smoothed", "timestamp", "frame"}``."""

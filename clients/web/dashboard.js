@@ -37,8 +37,27 @@ function updateTotal() {
   linkEl.dataset.link = link;
 }
 
+/**
+ * The stream URLs for players outside the browser, from /api/v1/health's `outputs`
+ * ("on: rtsp://host:8554/{camera} ..."): `{rtsp, hls}` templates with `{camera}`, null when off.
+ * A wildcard bind address (0.0.0.0, ::) is replaced by the host this page was loaded from.
+ */
+async function streamTemplates() {
+  const found = { rtsp: null, hls: null };
+  try {
+    const health = await getJson("api/v1/health");
+    const outputs = health.outputs || {};
+    const rtsp = /^on: (rtsp:\/\/\S+)/.exec(outputs.rtsp || "");
+    if (rtsp) found.rtsp = rtsp[1].replace(/^rtsp:\/\/(0\.0\.0\.0|\[::\])(?=:)/, `rtsp://${location.hostname}`);
+    if ((outputs.hls || "").startsWith("on")) found.hls = "hls";
+  } catch {
+    /* an older daemon, or no token yet: no stream links */
+  }
+  return found;
+}
+
 class Card {
-  constructor(cam) {
+  constructor(cam, streams = { rtsp: null, hls: null }) {
     this.id = cam.id;
     this.count = cam.count;
     this.state = cam.state;
@@ -64,6 +83,7 @@ class Card {
           </span>
         </div>
         <canvas class="chart" aria-label="Count over the last hour" role="img"></canvas>
+        <p class="stream-links" hidden></p>
       </div>`;
     el.querySelector(".thumb").href = new URL(`view/${encodeURIComponent(cam.id)}`, apiUrl("")).toString();
     el.querySelector(".card-name").textContent = cam.name || cam.id;
@@ -75,6 +95,7 @@ class Card {
     this.stateEl.dataset.stateFor = cam.id;
     this.img = el.querySelector("img");
     this.el = el;
+    this.showStreams(streams);
     this.chart = new CountChart(el.querySelector("canvas"), { stepS: HISTORY_STEP_S });
     this.thumbTimer = 0;
     this.img.addEventListener("load", () => this._nextThumb());
@@ -93,6 +114,30 @@ class Card {
         updateTotal();
       },
     });
+  }
+
+  /** Links for VLC, NVRs and TVs: the RTSP URL ("open in VLC") and the HLS playlist. */
+  showStreams(streams) {
+    const box = this.el.querySelector(".stream-links");
+    box.replaceChildren();
+    const add = (label, url, title) => {
+      const a = document.createElement("a");
+      a.href = url;
+      a.textContent = label;
+      a.title = title;
+      a.dataset.stream = label.split(" ")[0].toLowerCase();
+      a.dataset.url = url;
+      box.append(a);
+    };
+    if (streams.rtsp) {
+      const url = streams.rtsp.replace("{camera}", encodeURIComponent(this.id));
+      add("RTSP (open in VLC)", url, `${url}: VLC, ffmpeg, NVRs; user and password when the API has a token`);
+    }
+    if (streams.hls) {
+      const url = apiUrl(cameraPath(this.id, "hls/index.m3u8"), {}, { withToken: true });
+      add("HLS", url, `${url.replace(/token=[^&]*/, "token=…")}: Safari, smart TVs, VLC`);
+    }
+    box.hidden = !box.childElementCount;
   }
 
   start() {
@@ -166,8 +211,9 @@ async function main() {
   }
   grid.innerHTML = "";
   if (!cameras.length) showMessage("No cameras are configured.");
+  const streams = await streamTemplates();
   for (const cam of cameras) {
-    const card = new Card(cam);
+    const card = new Card(cam, streams);
     cards.set(cam.id, card);
     grid.append(card.el);
   }
@@ -178,7 +224,10 @@ async function main() {
   document.addEventListener("visibilitychange", () => {
     if (!document.hidden) cards.forEach((c) => c.refreshThumb());
   });
-  window.addEventListener("occupancy-token", () => cards.forEach((c) => (c.refreshThumb(), c.loadHistory())));
+  window.addEventListener("occupancy-token", async () => {
+    const again = await streamTemplates();
+    cards.forEach((c) => (c.refreshThumb(), c.loadHistory(), c.showStreams(again)));
+  });
 }
 
 function tick() {

@@ -1,5 +1,6 @@
 /**
- * <occupancy-video src="ws://host/api/v1/cameras/cam0/video?token=…" fallback="http://…/stream.mjpeg">
+ * <occupancy-video src="ws://host/api/v1/cameras/cam0/video?token=…" hls="http://…/hls/index.m3u8?token=…"
+ *                  fallback="http://…/stream.mjpeg">
  *
  * A live player for the daemon's annotated H.264 stream, as one dependency-free custom element.
  *
@@ -18,18 +19,21 @@
  *   socket), and when no media came for `stallTimeoutMs`; every connection gets a fresh MediaSource
  *   (a restarted daemon's timestamps start again).
  * - Pauses (closes the socket) while the page is hidden; resumes when it is visible again.
- * - Falls back to the MJPEG stream (`fallback` attribute) where MSE is missing or cannot play the
- *   codec, or when the `mode="mjpeg"` attribute asks for it.
+ * - Where MSE is missing or cannot play the codec: native HLS (the `hls` attribute, a playlist URL)
+ *   where the <video> can play it (`canPlayType("application/vnd.apple.mpegurl")`: Safari before
+ *   iOS 17.1, smart TVs), else the MJPEG stream (`fallback` attribute). `mode="hls"` or
+ *   `mode="mjpeg"` asks for one of them. An HLS error falls back to MJPEG.
  * - Close 1008 (unauthorized): stops and fires an "unauthorized" event; the page asks for the token
  *   and sets `src` again. Close 4404 (unknown camera): stops.
  *
- * Info: `.state` (idle, connecting, playing, reconnecting, paused, mjpeg, unauthorized, error), also
+ * Info: `.state` (idle, connecting, playing, reconnecting, paused, hls, mjpeg, unauthorized, error), also
  * as the `state` attribute and a "statechange" event; `.video` (the <video>); `.stats`.
  */
 
 const CLOSE_UNAUTHORIZED = 1008;
 const CLOSE_UNKNOWN_CAMERA = 4404;
 const CLOSE_TRY_AGAIN = 1013;
+const HLS_TYPE = "application/vnd.apple.mpegurl";
 
 const TEMPLATE = `
 <style>
@@ -47,7 +51,7 @@ function mediaSourceClass() {
 }
 
 export class OccupancyVideo extends HTMLElement {
-  static observedAttributes = ["src", "fallback", "mode"];
+  static observedAttributes = ["src", "fallback", "mode", "hls"];
 
   constructor() {
     super();
@@ -84,6 +88,9 @@ export class OccupancyVideo extends HTMLElement {
     this._delay = this.reconnectMinMs;
     this._onVisibility = () => this._visibilityChanged();
     this.image.addEventListener("error", () => this._mjpegError());
+    this.video.addEventListener("error", () => {
+      if (this.state === "hls") this._startMjpeg("HLS playback failed");
+    });
     this.video.addEventListener("waiting", () => this._catchUp());
   }
 
@@ -141,9 +148,13 @@ export class OccupancyVideo extends HTMLElement {
       return;
     }
     const mse = mediaSourceClass();
-    if (this.getAttribute("mode") === "mjpeg" || !mse || !this.src) {
-      if (this.getAttribute("fallback")) this._startMjpeg(mse ? "" : "no Media Source Extensions");
-      else this._setState("error", "no stream URL");
+    const mode = this.getAttribute("mode");
+    if (mode === "hls" && this.getAttribute("hls")) {
+      this._startHls("");
+      return;
+    }
+    if (mode === "mjpeg" || !mse || !this.src) {
+      this._fallback(mode === "mjpeg" ? "" : mse ? "no stream URL" : "no Media Source Extensions", mode !== "mjpeg");
       return;
     }
     this._open(mse);
@@ -153,6 +164,10 @@ export class OccupancyVideo extends HTMLElement {
     clearTimeout(this._retryTimer);
     this._retryTimer = 0;
     this._closeSession();
+    if (this.state === "hls") {
+      this.video.removeAttribute("src");
+      this.video.load();
+    }
     if (this.image.getAttribute("src")) this.image.removeAttribute("src");
     if (state) this._setState(state);
   }
@@ -255,7 +270,7 @@ export class OccupancyVideo extends HTMLElement {
         }
         if (msg.type === "init") {
           if (!Source.isTypeSupported(msg.mime)) {
-            this._startMjpeg(`this browser cannot play ${msg.codec || msg.mime}`);
+            this._fallback(`this browser cannot play ${msg.codec || msg.mime} with MSE`, true);
             return;
           }
           s.expectInit = true;
@@ -437,7 +452,28 @@ export class OccupancyVideo extends HTMLElement {
     this._catchUp();
   }
 
-  // -- MJPEG fallback --------------------------------------------------------------------------
+  // -- fallbacks: native HLS, then MJPEG ------------------------------------------------------
+  /** Whether this <video> plays HLS by itself (Safari, iPhone before iOS 17.1, most smart TVs). */
+  canPlayHls() {
+    return !!this.getAttribute("hls") && this.video.canPlayType(HLS_TYPE) !== "";
+  }
+
+  _fallback(why, tryHls) {
+    if (tryHls && this.canPlayHls()) this._startHls(why);
+    else if (this.getAttribute("fallback")) this._startMjpeg(why);
+    else this._setState("error", why || "no fallback stream");
+  }
+
+  _startHls(why) {
+    this._closeSession();
+    if (this.image.getAttribute("src")) this.image.removeAttribute("src");
+    this.image.hidden = true;
+    this.video.hidden = false;
+    this.video.src = this.getAttribute("hls");
+    this._setState("hls", why);
+    this._play();
+  }
+
   _startMjpeg(why) {
     this._closeSession();
     const url = this.getAttribute("fallback");

@@ -24,12 +24,14 @@ function showState() {
   const shown = ["reconnecting", "connecting", "unauthorized", "error", "paused"].includes(p)
     ? p
     : cameraState || p;
-  stateEl.textContent = shown === "mjpeg" ? "streaming (mjpeg)" : shown;
+  stateEl.textContent = shown === "mjpeg" || shown === "hls" ? `streaming (${shown})` : shown;
   stateEl.dataset.state = shown;
   stateEl.title = player.detail || "";
 }
 
 function setSources() {
+  // MSE/ManagedMediaSource first, then native HLS (canPlayType), then MJPEG (occupancy-video.js)
+  player.setAttribute("hls", apiUrl(cameraPath(id, "hls/index.m3u8"), {}, { withToken: true }));
   player.setAttribute("fallback", apiUrl(cameraPath(id, "stream.mjpeg"), { fps: 10 }, { withToken: true }));
   player.setAttribute("src", wsUrl(cameraPath(id, "video")));
 }

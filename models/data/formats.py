@@ -34,7 +34,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +43,7 @@ import numpy as np
 
 from models.boxes import BOX_DIM
 from models.errors import DataError
+from models.files import atomic_write
 
 ImageId = str | int
 """An image id as the file spells it: a string or an integer (never a bool or a float)."""
@@ -389,16 +389,7 @@ def _atomic_write_json(path: Path, doc: Any) -> None:
         text = json.dumps(doc, allow_nan=False)
     except ValueError as err:
         raise DataError(str(path), "", f"refusing to write non-finite numbers: {err}") from err
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda fh: fh.write(text), binary=False)
 
 
 # ---------------------------------------------------------------------------------------- checks

@@ -41,6 +41,26 @@ _PAIR_CHUNK = 200_000
 DEFAULT_CONF = 0.3
 
 
+QUALITY_KEYS = ("ap", "ap50", "ap75", "precision", "recall", "f1")
+"""The detection quality figures of :meth:`EvalResult.summary` (fractions in [0, 1])."""
+COUNT_KEYS = ("count_mae", "count_rmse", "count_exact", "count_bias")
+"""The per-image count error figures of :meth:`EvalResult.summary`."""
+SUMMARY_KEYS = (
+    *QUALITY_KEYS,
+    "conf",
+    "tp",
+    "fp",
+    "fn",
+    *COUNT_KEYS,
+    "images",
+    "gt",
+    "gt_ignored",
+    "dt",
+    "max_dets",
+)
+"""Every key of :meth:`EvalResult.summary`, in order (the ``occupancy eval --json`` object)."""
+
+
 @dataclass(frozen=True)
 class ImageEval:
     """One image at the confidence threshold: true and predicted counts, TP/FP/FN at IoU 0.5."""
@@ -93,28 +113,7 @@ class EvalResult:
 
     def summary(self) -> dict[str, Any]:
         """The scalar figures as a JSON-ready dict (the ``occupancy eval --json`` object)."""
-        keys = [
-            "ap",
-            "ap50",
-            "ap75",
-            "precision",
-            "recall",
-            "f1",
-            "conf",
-            "tp",
-            "fp",
-            "fn",
-            "count_mae",
-            "count_rmse",
-            "count_exact",
-            "count_bias",
-            "images",
-            "gt",
-            "gt_ignored",
-            "dt",
-            "max_dets",
-        ]
-        return {k: getattr(self, k) for k in keys}
+        return {k: getattr(self, k) for k in SUMMARY_KEYS}
 
     def per_image_dicts(self) -> list[dict[str, Any]]:
         return [

@@ -42,10 +42,25 @@ class SARM(nn.Module):
         self.channel = nn.Conv2d(channels, channels, 1, bias=True)
 
     def forward(self, x: Tensor) -> Tensor:
-        pooled = torch.cat([x.mean(dim=1, keepdim=True), x.amax(dim=1, keepdim=True)], dim=1)
+        pooled = _channel_pool(x)
         spatial = self.spatial(pooled)  # [B, 1, H, W]
         channel = self.channel(x.mean(dim=(2, 3), keepdim=True))  # [B, C, 1, 1]
         return x * torch.sigmoid(spatial + channel)
+
+
+def _channel_mlp(channels: int, reduction: int) -> nn.Sequential:
+    """The shared 1x1 MLP of CBAM and SE: ``channels -> max(channels // reduction, 8) -> channels``."""
+    hidden = max(channels // reduction, 8)
+    return nn.Sequential(
+        nn.Conv2d(channels, hidden, 1, bias=True),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(hidden, channels, 1, bias=True),
+    )
+
+
+def _channel_pool(x: Tensor) -> Tensor:
+    """``[mean_c(x), max_c(x)]``: ``[B, C, H, W] -> [B, 2, H, W]`` (the spatial attentions' input)."""
+    return torch.cat([x.mean(dim=1, keepdim=True), x.amax(dim=1, keepdim=True)], dim=1)
 
 
 class CBAM(nn.Module):
@@ -57,18 +72,13 @@ class CBAM(nn.Module):
 
     def __init__(self, channels: int, reduction: int = 16, spatial_kernel: int = 7) -> None:
         super().__init__()
-        hidden = max(channels // reduction, 8)
-        self.mlp = nn.Sequential(
-            nn.Conv2d(channels, hidden, 1, bias=True),
-            nn.ReLU(inplace=True),
-            nn.Conv2d(hidden, channels, 1, bias=True),
-        )
+        self.mlp = _channel_mlp(channels, reduction)
         self.spatial = nn.Conv2d(2, 1, spatial_kernel, padding=spatial_kernel // 2, bias=True)
 
     def forward(self, x: Tensor) -> Tensor:
         channel = self.mlp(x.mean(dim=(2, 3), keepdim=True)) + self.mlp(x.amax(dim=(2, 3), keepdim=True))
         x = x * torch.sigmoid(channel)
-        pooled = torch.cat([x.mean(dim=1, keepdim=True), x.amax(dim=1, keepdim=True)], dim=1)
+        pooled = _channel_pool(x)
         return x * torch.sigmoid(self.spatial(pooled))
 
 
@@ -77,12 +87,7 @@ class SE(nn.Module):
 
     def __init__(self, channels: int, reduction: int = 16) -> None:
         super().__init__()
-        hidden = max(channels // reduction, 8)
-        self.mlp = nn.Sequential(
-            nn.Conv2d(channels, hidden, 1, bias=True),
-            nn.ReLU(inplace=True),
-            nn.Conv2d(hidden, channels, 1, bias=True),
-        )
+        self.mlp = _channel_mlp(channels, reduction)
 
     def forward(self, x: Tensor) -> Tensor:
         return x * torch.sigmoid(self.mlp(x.mean(dim=(2, 3), keepdim=True)))

@@ -149,6 +149,22 @@ class Pose:
         )
 
 
+@dataclass
+class Person:
+    """A person in the scene: id, looks, pose and place (m, yaw radians from +X).
+
+    Made by ``scene.SceneRenderer`` (still frames) and ``sequence.Simulation`` (clips); lives here, with
+    the looks and poses it is made of, so neither of those modules imports the other for it.
+    """
+
+    pid: int
+    app: Appearance
+    pose: Pose
+    x: float
+    y: float
+    yaw: float
+
+
 def make_pose(kind: str, rng: np.random.Generator, phase: float | None = None) -> Pose:
     """A pose of the given kind (one of ``POSES``) with random variation; ``phase`` (radians) is the
     gait phase for walking."""

@@ -117,6 +117,9 @@ def render_dataset(
     """Render ``frames`` frames and write them with their CEPDOF-style COCO annotations.
 
     Without ``video``: ``out_dir/images/<prefix>_000000.jpg ...`` and ``out_dir/annotations.json``.
+    A sequence's JSON also has ``lines`` (each door's counting line in the image: ``id``, ``points``
+    ``[[x1, y1], [x2, y2]]`` pixels, ``in_side``) and ``crossings`` (every person's true crossing of a
+    line: ``line``, ``person_id``, ``direction`` ``in``/``out``, ``image_id``, ``frame``).
     With ``video``: the H.264 MP4 ``video`` and ``<video stem>.json`` beside it (``out_dir`` unused
     unless ``video`` is relative to it: a relative ``video`` is taken as given, from the working dir).
 
@@ -164,6 +167,8 @@ def render_dataset(
     images: list[dict[str, Any]] = []
     annotations: list[dict[str, Any]] = []
     lightings: dict[str, int] = {}
+    lines: list[dict[str, Any]] = []
+    crossings: list[dict[str, Any]] = []
     try:
         bar = tqdm(frames_of(renderer, frames, sequence, fps, workers), total=frames, unit="frame", disable=not progress,
                    desc="synth")  # fmt: skip
@@ -181,7 +186,11 @@ def render_dataset(
             if sequence:
                 record["frame_index"] = i
                 record["timestamp_s"] = round(i / fps, 4)
-            record["render"] = frame.info
+            info = dict(frame.info)
+            if sequence:  # the clip's door lines once, its true crossings in one list (see doc below)
+                lines = info.pop("lines", lines)
+                crossings.extend({**c, "image_id": image_id, "frame": i} for c in info.pop("crossings", []))
+            record["render"] = info
             images.append(record)
             annotations.extend(annotation_records(frame, image_id, len(annotations) + 1))
             name = str(frame.info.get("lighting", ""))
@@ -213,5 +222,8 @@ def render_dataset(
         "categories": [{"id": 1, "name": "person"}],
         "info": info,
     }
+    if sequence:
+        doc["lines"] = lines  # each door's counting line in the image (models.track.Line's terms)
+        doc["crossings"] = crossings  # every true crossing: line, person_id, direction, image_id, frame
     json_path.write_text(json.dumps(doc, separators=(",", ":")))
     return json_path

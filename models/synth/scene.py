@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from models.synth import body as bd
+from models.synth.body import Person
 from models.synth.camera import PROJECTION_MODELS, FisheyeCamera, rotation_matrix
 from models.synth.lighting import (
     LIGHTINGS,
@@ -33,6 +34,7 @@ from models.synth.room import (
     render_room,
     sample_room,
 )
+from models.synth.sequence import Simulation
 
 
 @dataclass
@@ -64,18 +66,6 @@ class SceneConfig:
             raise ValueError(f"rooms must be among {', '.join(STYLES)}, got {', '.join(unknown)}")
         if self.jpeg_quality is not None and not 0 <= self.jpeg_quality <= 100:
             raise ValueError(f"jpeg quality must be 0..100 (0 = no JPEG artefacts), got {self.jpeg_quality}")
-
-
-@dataclass
-class Person:
-    """A person in the scene: id, looks, pose and place (m, yaw radians from +X)."""
-
-    pid: int
-    app: bd.Appearance
-    pose: bd.Pose
-    x: float
-    y: float
-    yaw: float
 
 
 @dataclass
@@ -139,15 +129,27 @@ class SceneRenderer:
         return self.draw(scene, people, rng)
 
     def sequence(self, frames: int, fps: float = 10.0, index: int = 0) -> Iterator[Frame]:
-        """A clip of ``frames`` frames at ``fps`` in one room: people come in, walk, sit down, leave."""
-        from models.synth.sequence import Simulation
+        """A clip of ``frames`` frames at ``fps`` in one room: people come in, walk, sit down, leave.
+
+        Each frame's ``info`` also has ``lines`` (the doors' counting lines in the image,
+        ``models.synth.doors.image_line``) and ``crossings`` (``{"line", "person_id", "direction"}``
+        of the people who crossed one since the previous frame).
+        """
+        from models.synth.doors import CrossingRecorder, door_lines, image_line
 
         rng = np.random.default_rng([self.seed, index, 7])
         scene = self.make_scene(rng)
         sim = Simulation(rng, scene.room, self.config.people, fps)
+        lines = door_lines(scene.room)
+        recorder = CrossingRecorder(lines)
+        drawn = [image_line(scene.cam, line) for line in lines]
         for _ in range(frames):
             people = sim.step()
-            yield self.draw(scene, people, rng)
+            crossings = recorder.step({p.pid: (p.x, p.y) for p in people})
+            frame = self.draw(scene, people, rng)
+            frame.info["lines"] = drawn
+            frame.info["crossings"] = crossings
+            yield frame
 
     # -- building blocks --------------------------------------------------------------------------
     def make_scene(self, rng: np.random.Generator) -> Scene:

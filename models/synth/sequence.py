@@ -9,15 +9,12 @@ from __future__ import annotations
 import heapq
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from models.synth import body as bd
+from models.synth.body import Person
 from models.synth.room import Room, Seat
-
-if TYPE_CHECKING:
-    from models.synth.scene import Person
 
 CELL = 0.2  # m, path-planning grid
 
@@ -232,8 +229,6 @@ class Simulation:
 
     def step(self) -> list[Person]:
         """Move everyone on by one frame; returns the people to draw."""
-        from models.synth.scene import Person  # at run time: scene imports this module lazily
-
         dt = self.dt
         if len(self.agents) < self.max_people and self.rng.random() < self.arrival_rate * dt:
             self._spawn()

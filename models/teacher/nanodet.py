@@ -16,7 +16,6 @@ Only COCO class 0 (person) is decoded.
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +23,7 @@ import cv2
 import numpy as np
 
 from models.errors import WeightsError
+from models.files import file_sha256
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 NANODET_FILE = WEIGHTS_DIR / "nanodet-g-416.onnx"
@@ -35,14 +35,6 @@ STRIDES = (8, 16, 32)
 NUM_CLASSES = 80
 REG_BINS = 11
 PERSON = 0
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 @dataclass(frozen=True)

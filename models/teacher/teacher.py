@@ -22,7 +22,8 @@ import torch
 
 from models.box_merge import suppress
 from models.detector import Detections
-from models.teacher.nanodet import INPUT_SIZE, NANODET_FILE, NanoDet, file_sha256
+from models.files import file_sha256
+from models.teacher.nanodet import INPUT_SIZE, NANODET_FILE, NanoDet
 from models.teacher.windows import (
     Disc,
     Window,

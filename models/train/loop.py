@@ -34,6 +34,7 @@ from models.anchors import anchors_for
 from models.data.augment import AugmentConfig
 from models.data.dataset import TrainingSet, make_loader
 from models.errors import DataError
+from models.eval.evaluate import COUNT_KEYS, QUALITY_KEYS
 from models.loss import RotatedYoloLoss
 from models.net import build_model
 from models.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
@@ -404,18 +405,7 @@ def train(
 
 def _metrics(v: Validation) -> dict[str, float]:
     summary = v.result.summary()
-    keys = (
-        "ap",
-        "ap50",
-        "ap75",
-        "precision",
-        "recall",
-        "f1",
-        "count_mae",
-        "count_rmse",
-        "count_exact",
-        "count_bias",
-    )
+    keys = (*QUALITY_KEYS, *COUNT_KEYS)
     return {f"val_{k}": float(summary[k]) for k in keys if summary.get(k) is not None} | {
         "val_images": v.result.images
     }

@@ -21,7 +21,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from service.config.load import parse_yaml_model, read_config_text
-from service.config.model import CAMERA_ID, ZenohConfig, ZenohTls, check_host_pattern, check_origin
+from service.config.model import CAMERA_ID, HostPatterns, Origins, ZenohConfig, ZenohTls
 
 
 class Section(BaseModel):
@@ -48,16 +48,7 @@ class AggregateZenoh(Section):
 
     def session(self) -> ZenohConfig:
         """The same settings as a daemon's ``ZenohConfig`` (it validates the prefix)."""
-        return ZenohConfig(
-            mode=self.mode,
-            connect=self.connect,
-            listen=self.listen,
-            scouting=self.scouting,
-            key_prefix=self.key_prefix,
-            publish_video=False,
-            tls=self.tls,
-            config_file=self.config_file,
-        )
+        return ZenohConfig(**dict(self), publish_video=False)  # every field here is one of its
 
     @model_validator(mode="after")
     def _check(self) -> AggregateZenoh:
@@ -71,25 +62,15 @@ class AggregateHttp(Section):
     enabled: bool = Field(True, description="Serve HTTP.")
     host: str = Field("127.0.0.1", description="Address to bind; 0.0.0.0 for every interface.")
     port: int = Field(8090, ge=0, le=65535, description="TCP port; 0 picks a free one.")
-    allowed_hosts: list[str] = Field(
+    allowed_hosts: HostPatterns = Field(
         default_factory=list,
         description="Host header names accepted besides localhost, 127.0.0.1, [::1] and the bound "
         "address (any IP address when bound to 0.0.0.0 or ::); '*' accepts any (as the daemon's http).",
     )
-    allowed_origins: list[str] = Field(
+    allowed_origins: Origins = Field(
         default_factory=list,
         description="Browser origins allowed on state-changing requests besides same-origin pages.",
     )
-
-    @field_validator("allowed_hosts")
-    @classmethod
-    def _check_hosts(cls, hosts: list[str]) -> list[str]:
-        return [check_host_pattern(h) for h in hosts]
-
-    @field_validator("allowed_origins")
-    @classmethod
-    def _check_origins(cls, origins: list[str]) -> list[str]:
-        return [check_origin(o) for o in origins]
 
 
 class Overlap(Section):

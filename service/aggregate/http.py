@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import socket
-import threading
 import time
 
 import uvicorn
@@ -12,7 +10,7 @@ from fastapi.responses import JSONResponse
 
 from service.aggregate.service import Aggregator
 from service.api.hosts import HostGuardMiddleware, HostPolicy
-from service.errors import OccupancyError
+from service.api.server import ServerThread
 from service.types import SCHEMA_VERSION, iso_utc
 
 
@@ -59,49 +57,11 @@ def create_app(aggregator: Aggregator) -> FastAPI:
     return app
 
 
-class HttpServer:
+class HttpServer(ServerThread):
     """uvicorn in a thread of its own (no signal handlers: the CLI owns signals)."""
 
     def __init__(self, app: FastAPI, host: str, port: int) -> None:
-        self.host, self.port = host, port
-        self._server = uvicorn.Server(
-            uvicorn.Config(app, host=host, port=port, log_level="warning", access_log=False, lifespan="off")
+        config = uvicorn.Config(
+            app, host=host, port=port, log_level="warning", access_log=False, lifespan="off"
         )
-        self._thread: threading.Thread | None = None
-
-    def start(self, timeout: float = 10.0) -> HttpServer:
-        family = socket.AF_INET6 if ":" in self.host else socket.AF_INET
-        sock = socket.socket(family, socket.SOCK_STREAM)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            sock.bind((self.host, self.port))
-        except OSError as err:
-            sock.close()
-            raise OccupancyError(f"HTTP: cannot listen on {self.host}:{self.port}: {err}") from err
-        sock.listen(64)
-        self.port = sock.getsockname()[1]
-        self._thread = threading.Thread(
-            target=self._server.run, kwargs={"sockets": [sock]}, name="aggregate-http", daemon=True
-        )
-        self._thread.start()
-        deadline = time.monotonic() + timeout
-        while not self._server.started:
-            if not self._thread.is_alive() or time.monotonic() > deadline:
-                raise OccupancyError("HTTP: the server did not start")
-            time.sleep(0.01)
-        return self
-
-    @property
-    def url(self) -> str:
-        host = "127.0.0.1" if self.host in ("0.0.0.0", "", "::") else self.host
-        return f"http://{host}:{self.port}"
-
-    def stop(self, timeout: float = 2.0) -> None:
-        if self._thread is None:
-            return
-        self._server.should_exit = True
-        self._thread.join(timeout)
-        if self._thread.is_alive():
-            self._server.force_exit = True
-            self._thread.join(1.0)
-        self._thread = None
+        super().__init__(config, name="aggregate-http", backlog=64)

@@ -23,14 +23,14 @@ import zenoh
 
 from service.aggregate.config import AggregateConfig
 from service.aggregate.totals import Latest, change_key, group_total
-from service.publishers.zenoh_session import SessionKeeper, session_config
+from service.publishers.zenoh_session import KeptSession, SessionKeeper, session_config
 
 log = logging.getLogger(__name__)
 
 TOTAL_SEGMENT = "_total"
 
 
-class Aggregator:
+class Aggregator(KeptSession):
     """Group totals over a Zenoh mesh; ``start()`` returns at once, ``close()`` within ~3 s."""
 
     def __init__(self, config: AggregateConfig, *, tick_s: float = 0.25) -> None:
@@ -71,16 +71,6 @@ class Aggregator:
         if self._thread is not None:
             self._thread.join(max(0.1, min(1.0, deadline - time.monotonic())))
         self._keeper.close(max(0.1, deadline - time.monotonic()))
-
-    def __enter__(self) -> Aggregator:
-        return self.start()
-
-    def __exit__(self, *_: object) -> None:
-        self.close()
-
-    @property
-    def connected(self) -> bool:
-        return self._keeper.opened.is_set() and bool(self._keeper.neighbours)
 
     # -- reading ------------------------------------------------------------------------------
     def totals(self) -> dict[str, dict[str, object]]:

@@ -11,7 +11,6 @@ from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.staticfiles import StaticFiles
 
-from service.api.auth import resolve_token
 from service.api.context import ApiContext
 from service.api.deps import Authorized
 from service.api.docs import install_docs
@@ -19,9 +18,10 @@ from service.api.errors import install_error_handlers
 from service.api.hosts import HostGuardMiddleware, HostPolicy
 from service.api.limits import BodyLimitMiddleware
 from service.api.methods import MethodsMiddleware
-from service.api.routes import cameras, health, media, prometheus, streams, web
+from service.api.routes import analytics, cameras, health, hls, media, prometheus, streams, web
 from service.api.routes import history as history_routes
-from service.config.model import HttpConfig
+from service.config.load import resolve_token
+from service.config.model import HlsConfig, HttpConfig
 from service.hub import Hub
 from service.types import HistoryReader
 
@@ -41,11 +41,13 @@ def create_app(
     *,
     web_root: Path | None = None,
     jpeg_quality: int = 80,
+    hls_config: HlsConfig | None = None,
 ) -> FastAPI:
     """The API over ``hub`` (live state) and ``history`` (``None``: history answers 503).
 
     ``web_root`` is the folder with ``index.html``/``view.html`` and static files (``clients/web``);
-    pages are served only when it exists.
+    pages are served only when it exists. ``hls_config``: segment length and window of the HLS routes
+    (the defaults when ``None``; ``enabled`` false: they answer 404).
     """
     ctx = ApiContext(
         hub=hub,
@@ -54,6 +56,7 @@ def create_app(
         token=resolve_token(config),
         web_root=web_root if web_root is not None and web_root.is_dir() else None,
         jpeg_quality=jpeg_quality,
+        hls_config=hls_config or HlsConfig(),
     )
 
     @asynccontextmanager
@@ -81,8 +84,10 @@ def create_app(
     auth = [Authorized] if ctx.token is not None else []
     app.include_router(health.router, dependencies=[] if config.open_health else auth)
     app.include_router(cameras.router, dependencies=auth)
+    app.include_router(analytics.router, dependencies=auth)  # zones and lines
     app.include_router(history_routes.router, dependencies=auth)
     app.include_router(media.router, dependencies=auth)
+    app.include_router(hls.router, dependencies=auth)  # ?token= too: native players set no headers
     app.include_router(streams.router)  # WebSockets check the token themselves (close 1008)
     app.include_router(prometheus.router, dependencies=[] if config.open_metrics else auth)
     app.include_router(web.router)

@@ -1,7 +1,7 @@
 """Optional bearer token for the API: ``Authorization: Bearer <token>`` or ``?token=<token>``.
 
-The token comes from ``OCCUPANCY_TOKEN`` in the environment, else ``HttpConfig.token``; none set means
-the API is open. It is kept as a :class:`~pydantic.SecretStr` (never printed, logged or dumped in
+The token comes from ``OCCUPANCY_TOKEN`` in the environment, else ``HttpConfig.token``
+(:func:`service.config.load.resolve_token`); none set means the API is open. It is kept as a :class:`~pydantic.SecretStr` (never printed, logged or dumped in
 clear) and compared in constant time (:func:`hmac.compare_digest`) on its value. HTTP answers 401 with
 ``WWW-Authenticate: Bearer``; WebSockets are accepted and closed at once with 1008 so that a browser
 sees the code and reason (a refused handshake only shows it 1006). ``Host`` and ``Origin`` are checked
@@ -11,22 +11,9 @@ before any of this, by :mod:`service.api.hosts`.
 from __future__ import annotations
 
 import hmac
-import os
 
 from pydantic import SecretStr
 from starlette.requests import HTTPConnection
-
-from service.config.model import HttpConfig
-
-TOKEN_ENV = "OCCUPANCY_TOKEN"
-
-
-def resolve_token(config: HttpConfig) -> SecretStr | None:
-    """The token in force: the environment's, else the config's; ``None`` when neither is set."""
-    env = os.environ.get(TOKEN_ENV, "").strip()
-    if env:
-        return SecretStr(env)
-    return config.token
 
 
 def presented_token(conn: HTTPConnection) -> str | None:

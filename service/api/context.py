@@ -10,10 +10,11 @@ from pathlib import Path
 from pydantic import SecretStr
 
 from service.api.fanout import EventsFanout, VideoFanout
+from service.api.hls import HlsSegmenter
 from service.api.metrics import ApiMetrics, ClientCounts
 from service.api.mjpeg import JpegCache
 from service.api.slots import ClientSlots
-from service.config.model import HttpConfig
+from service.config.model import HlsConfig, HttpConfig
 from service.hub import CameraHub, Hub
 from service.types import CameraId, CountSnapshot, HistoryReader
 
@@ -29,6 +30,8 @@ class ApiContext:
     """The API token (never printed: ``repr`` shows ``**********``); ``None``: the API is open."""
     web_root: Path | None
     jpeg_quality: int = 80
+    hls_config: HlsConfig = field(default_factory=HlsConfig)
+    """HLS segment length and window; ``enabled`` false: the HLS routes answer 404."""
     video_queue_items: int = 90
     """Most fragments queued for one video client before it skips to the next keyframe."""
     video_queue_bytes: int = 4 << 20
@@ -46,6 +49,7 @@ class ApiContext:
     _video: dict[CameraId, VideoFanout] = field(default_factory=dict)
     _events: dict[CameraId, EventsFanout] = field(default_factory=dict)
     _jpeg: dict[CameraId, JpegCache] = field(default_factory=dict)
+    _hls: dict[CameraId, HlsSegmenter] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         config = self.config
@@ -67,6 +71,9 @@ class ApiContext:
         for fan in self._video.values():
             for client in list(fan.clients):
                 fan.remove(client)
+        for cid, segmenter in list(self._hls.items()):
+            self._video[cid].remove_tap(segmenter)
+        self._hls.clear()
         for efan in self._events.values():
             for eclient in list(efan.clients):
                 efan.remove(eclient)
@@ -95,6 +102,28 @@ class ApiContext:
             assert self.loop is not None
             fan = self._events[cam.info.id] = EventsFanout(cam, self.loop)
         return fan
+
+    def hls(self, cam: CameraHub) -> HlsSegmenter:
+        """The camera's HLS segmenter, started by this call if it is not running (event loop only).
+
+        It stops itself (and frees its segments) after ``hls.idle_stop_s`` without a call here.
+        """
+        segmenter = self._hls.get(cam.info.id)
+        if segmenter is None:
+            fan = self.video(cam)
+            cfg = self.hls_config
+
+            def stop(cid: CameraId = cam.info.id) -> None:
+                gone = self._hls.pop(cid, None)
+                if gone is not None:
+                    fan.remove_tap(gone)
+
+            segmenter = HlsSegmenter(cfg.segment_s, cfg.playlist_segments, part_s=cfg.part_s, on_idle=stop)
+            segmenter.idle_stop_s = cfg.idle_stop_s
+            self._hls[cam.info.id] = segmenter
+            fan.add_tap(segmenter)
+        segmenter.touch()
+        return segmenter
 
     def jpeg(self, cam: CameraHub) -> JpegCache:
         cache = self._jpeg.get(cam.info.id)

@@ -14,7 +14,9 @@ import json
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
+from clients import wire
 from service.api import fmp4
 from service.api.inbox import LoopInbox
 from service.hub import CameraHub, Unsubscribe
@@ -79,7 +81,7 @@ class InitSegment:
 
 
 def make_init(epoch: int, camera: str, fmt: VideoFormat, sps: bytes, pps: bytes) -> InitSegment:
-    codec = fmp4.codec_string(sps)
+    codec = wire.codec_string(sps)
     text = json.dumps(
         {
             "type": "init",
@@ -135,8 +137,22 @@ class VideoClient:
             self.fragments_sent += 1
 
 
+class FragmentTap(Protocol):
+    """Something besides the WebSocket clients that takes every fragment (the HLS segmenter)."""
+
+    def fragment(self, init: InitSegment, data: bytes, sample: VideoSample, duration: int) -> None:
+        """One moof+mdat ``data`` of ``sample``, lasting ``duration`` 90 kHz ticks, under ``init``."""
+
+    def gap(self) -> None:
+        """Samples were dropped before they were muxed: what was collected is no longer contiguous."""
+
+
 class VideoFanout:
-    """One camera's H.264 samples as fMP4 fragments, muxed once and offered to every client."""
+    """One camera's H.264 samples as fMP4 fragments, muxed once and offered to every client.
+
+    ``taps`` (:class:`FragmentTap`, the HLS segmenter) get the same fragments; the hub subscription
+    stays while there is a client or a tap.
+    """
 
     def __init__(
         self, camera: CameraHub, loop: asyncio.AbstractEventLoop, on_skip: Callable[[], None]
@@ -145,6 +161,7 @@ class VideoFanout:
         self._loop = loop
         self._on_skip = on_skip
         self.clients: set[VideoClient] = set()
+        self.taps: set[FragmentTap] = set()
         self._unsubscribe: Unsubscribe | None = None
         self._inbox: LoopInbox[VideoSample] = LoopInbox(loop, self._on_samples, maxlen=64)
         self.init: InitSegment | None = None
@@ -164,9 +181,22 @@ class VideoFanout:
         if self._unsubscribe is None:
             self._unsubscribe = self.camera.video.subscribe(self._inbox.put)
 
+    def add_tap(self, tap: FragmentTap) -> None:
+        """Give ``tap`` every fragment from now on (it starts at a keyframe itself)."""
+        self.taps.add(tap)
+        if self._unsubscribe is None:
+            self._unsubscribe = self.camera.video.subscribe(self._inbox.put)
+
+    def remove_tap(self, tap: FragmentTap) -> None:
+        self.taps.discard(tap)
+        self._release()
+
     def remove(self, client: VideoClient) -> None:
         self.clients.discard(client)
-        if not self.clients and self._unsubscribe is not None:
+        self._release()
+
+    def _release(self) -> None:
+        if not self.clients and not self.taps and self._unsubscribe is not None:
             self._unsubscribe()
             self._unsubscribe = None
             self._last_pts = None
@@ -175,13 +205,15 @@ class VideoFanout:
         if dropped:  # the loop fell behind the pipeline: every client resumes at a keyframe
             for client in self.clients:
                 client.waiting_for_keyframe = True
+            for tap in self.taps:
+                tap.gap()
         for sample in samples:
             self._mux(sample)
 
     def _mux(self, sample: VideoSample) -> None:
         fmt = self.camera.video_format
         if sample.keyframe and fmt is not None:
-            sps, pps = fmp4.parameter_sets(sample.data)
+            sps, pps = wire.parameter_sets(sample.data)
             sps, pps = sps or fmt.sps, pps or fmt.pps
             if sps and pps and (self.init is None or (sps, pps) != (self.init.sps, self.init.pps)):
                 self._epoch += 1
@@ -200,6 +232,8 @@ class VideoFanout:
         for client in self.clients:
             if not client.offer(self.init, fragment, sample.keyframe):
                 self._on_skip()
+        for tap in tuple(self.taps):  # a tap may remove itself (the HLS segmenter when idle)
+            tap.fragment(self.init, fragment, sample, duration)
 
 
 # ---------------------------------------------------------------------------------------- events

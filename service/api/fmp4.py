@@ -16,10 +16,11 @@ from __future__ import annotations
 
 import struct
 
+from clients.wire import NAL_AUD, NAL_PPS, NAL_SPS, nal_type, split_annexb
+
 TIMESCALE = 90_000
 TRACK_ID = 1
 
-NAL_SEI, NAL_SPS, NAL_PPS, NAL_AUD = 6, 7, 8, 9
 _PARAMETER_NALS = frozenset((NAL_SPS, NAL_PPS, NAL_AUD))
 
 # ISO/IEC 14496-12 8.8.3.1 sample flags: keyframes depend on nothing; the rest depend on others and
@@ -39,56 +40,22 @@ def _full_box(kind: bytes, version: int, flags: int, *payload: bytes) -> bytes:
     return _box(kind, struct.pack(">I", (version << 24) | flags), *payload)
 
 
-def split_annexb(data: bytes) -> list[bytes]:
-    """NAL units of an Annex-B byte stream (start codes ``00 00 01`` / ``00 00 00 01`` removed)."""
-    nals: list[bytes] = []
-    start = data.find(b"\x00\x00\x01")
-    while start >= 0:
-        begin = start + 3
-        end = data.find(b"\x00\x00\x01", begin)
-        nal = data[begin:] if end < 0 else data[begin:end]
-        nal = nal.rstrip(b"\x00")  # trailing_zero_8bits and the first byte of a 4-byte start code
-        if nal:
-            nals.append(nal)
-        start = end
-    return nals
-
-
-def parameter_sets(data: bytes) -> tuple[bytes | None, bytes | None]:
-    """``(sps, pps)`` of an Annex-B access unit (``None`` where it has none)."""
-    sps = pps = None
-    for nal in split_annexb(data):
-        kind = nal[0] & 0x1F
-        if kind == NAL_SPS and sps is None:
-            sps = nal
-        elif kind == NAL_PPS and pps is None:
-            pps = nal
-    return sps, pps
-
-
 def annexb_to_avcc(data: bytes) -> bytes:
     """An Annex-B access unit as length-prefixed NALs, without SPS, PPS and delimiters."""
     parts: list[bytes] = []
     for nal in split_annexb(data):
-        if nal[0] & 0x1F in _PARAMETER_NALS:
+        if nal_type(nal) in _PARAMETER_NALS:
             continue
         parts.append(struct.pack(">I", len(nal)))
         parts.append(nal)
     return b"".join(parts)
 
 
-def codec_string(sps: bytes) -> str:
-    """RFC 6381 codec string from an SPS NAL: profile, constraint flags, level -> ``"avc1.64001f"``."""
-    if len(sps) < 4 or sps[0] & 0x1F != NAL_SPS:
-        raise ValueError("not an H.264 SPS NAL unit")
-    return f"avc1.{sps[1]:02x}{sps[2]:02x}{sps[3]:02x}"
-
-
 def avcc_record(sps: bytes, pps: bytes) -> bytes:
     """``AVCDecoderConfigurationRecord`` (ISO/IEC 14496-15 5.3.3.1) with one SPS and one PPS."""
-    if len(sps) < 4 or sps[0] & 0x1F != NAL_SPS:
+    if len(sps) < 4 or nal_type(sps) != NAL_SPS:
         raise ValueError("not an H.264 SPS NAL unit")
-    if not pps or pps[0] & 0x1F != NAL_PPS:
+    if not pps or nal_type(pps) != NAL_PPS:
         raise ValueError("not an H.264 PPS NAL unit")
     return (
         bytes(

@@ -32,6 +32,17 @@ class ClientCounts:
         return sum(n for (_, k), n in self.now.items() if k == kind)
 
 
+_COUNTERS = {
+    "frames_in": ("occupancy_frames_in", "Frames read from the source."),
+    "frames_dropped": ("occupancy_frames_dropped", "Frames dropped (latest-frame-only buffers)."),
+    "frames_encoded": ("occupancy_frames_encoded", "Frames encoded to H.264."),
+    "detections_run": ("occupancy_detection_passes", "Detection passes run."),
+    "reconnects": ("occupancy_reconnects", "Source reconnections."),
+    "bad_frames": ("occupancy_bad_frames", "Frames that failed to decode."),
+}
+"""Per-camera counters: ``CameraCounters`` field -> (metric name, help)."""
+
+
 class _HubCollector(Collector):
     def __init__(self, hub: Hub, clients: ClientCounts) -> None:
         self.hub, self.clients = hub, clients
@@ -52,24 +63,8 @@ class _HubCollector(Collector):
             "occupancy_camera_state", "1 for the camera's current state.", labels=["camera", "state"]
         )
         counters = {
-            "frames_in": CounterMetricFamily(
-                "occupancy_frames_in", "Frames read from the source.", labels=["camera"]
-            ),
-            "frames_dropped": CounterMetricFamily(
-                "occupancy_frames_dropped", "Frames dropped (latest-frame-only buffers).", labels=["camera"]
-            ),
-            "frames_encoded": CounterMetricFamily(
-                "occupancy_frames_encoded", "Frames encoded to H.264.", labels=["camera"]
-            ),
-            "detections_run": CounterMetricFamily(
-                "occupancy_detection_passes", "Detection passes run.", labels=["camera"]
-            ),
-            "reconnects": CounterMetricFamily(
-                "occupancy_reconnects", "Source reconnections.", labels=["camera"]
-            ),
-            "bad_frames": CounterMetricFamily(
-                "occupancy_bad_frames", "Frames that failed to decode.", labels=["camera"]
-            ),
+            field: CounterMetricFamily(name, text, labels=["camera"])
+            for field, (name, text) in _COUNTERS.items()
         }
         clients = GaugeMetricFamily(
             "occupancy_api_clients", "Connected API stream clients.", labels=["camera", "kind"]

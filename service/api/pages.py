@@ -13,7 +13,7 @@ the cameras that do (only when the request may see them: with a token configured
 from __future__ import annotations
 
 import html
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 from urllib.parse import quote
 
 from fastapi.responses import HTMLResponse
@@ -21,8 +21,22 @@ from starlette.requests import Request
 
 from service.api.auth import token_ok
 
-if TYPE_CHECKING:  # the context imports the fan-outs, which import the errors, which import this
-    from service.api.context import ApiContext
+if TYPE_CHECKING:
+    from pydantic import SecretStr
+
+    from service.hub import Hub
+
+
+class PageContext(Protocol):
+    """What the pages read of the API's context (``ApiContext``), named here rather than imported: the
+    context imports the errors, which import this module, so an import would close a cycle."""
+
+    @property
+    def token(self) -> SecretStr | None: ...
+
+    @property
+    def hub(self) -> Hub: ...
+
 
 _JSON_ONLY_PREFIXES = ("/api/", "/static/", "/docs/static/")
 _JSON_ONLY_PATHS = ("/api", "/metrics", "/openapi.json")
@@ -89,7 +103,7 @@ def _page(title: str, body: str, status: int) -> HTMLResponse:
     return HTMLResponse(doc, status_code=status, headers={"Cache-Control": "no-store"})
 
 
-def _camera_list(request: Request, ctx: ApiContext, root: str) -> str:
+def _camera_list(request: Request, ctx: PageContext, root: str) -> str:
     if ctx.token is not None and not token_ok(ctx.token, request):
         return (
             "<p>The list of cameras needs the API token: open the "
@@ -107,7 +121,7 @@ def _camera_list(request: Request, ctx: ApiContext, root: str) -> str:
     return f"<h2>Cameras on this daemon</h2>\n<ul>\n{items}\n</ul>"
 
 
-def unknown_camera_page(request: Request, ctx: ApiContext, camera: str) -> HTMLResponse:
+def unknown_camera_page(request: Request, ctx: PageContext, camera: str) -> HTMLResponse:
     """404: no camera ``camera``; the known cameras linked, and the dashboard."""
     root = _to_root(request.url.path)
     shown = html.escape(camera[:64])
@@ -142,7 +156,7 @@ def html_error(request: Request, status: int, code: str, detail: str) -> HTMLRes
     path = route_path(request)
     if status != 404 or not is_page_path(path) or not wants_html(request):
         return None
-    ctx: ApiContext | None = getattr(request.app.state, "api", None)
+    ctx: PageContext | None = getattr(request.app.state, "api", None)
     camera = request.path_params.get("camera_id")
     if ctx is not None and path.startswith("/view/") and (camera is not None or code == "unknown_camera"):
         return unknown_camera_page(request, ctx, str(camera if camera is not None else path[6:]))

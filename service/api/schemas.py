@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -11,13 +11,36 @@ class Model(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+def example(doc: dict[str, Any]) -> ConfigDict:
+    """A response model's config: unknown fields refused, ``doc`` its example in ``/openapi.json``."""
+    return ConfigDict(extra="forbid", json_schema_extra={"examples": [doc]})
+
+
+# Fields several documents share, described once.
+SchemaVersion = Annotated[int, Field(description="Document schema version.")]
+CameraId = Annotated[str, Field(description="Camera id.")]
+LatestCount = Annotated[
+    int | None, Field(description="People counted in the frame (boxes left after ONMS in the ROI).")
+]
+LatestSmoothed = Annotated[float | None, Field(description="Median of the last few counts.")]
+ResultTime = Annotated[str | None, Field(description="ISO 8601 UTC time of the result.")]
+ResultFrame = Annotated[int | None, Field(description="Source frame index the result belongs to.")]
+Status = Literal["ok", "degraded"]
+
+_LATEST = {"count": 3, "smoothed": 3.0, "timestamp": "2026-01-01T12:00:00.250Z", "frame": 1234}
+_VIDEO = {
+    "width": 1024,
+    "height": 1024,
+    "fps": 15.0,
+    "codec": "avc1.64001f",
+    "mime": 'video/mp4; codecs="avc1.64001f"',
+}
+
+
 class ErrorBody(Model):
     """Every error answer (4xx, 5xx)."""
 
-    model_config = ConfigDict(
-        extra="forbid",
-        json_schema_extra={"examples": [{"error": "unknown_camera", "detail": "no camera with id 'x'"}]},
-    )
+    model_config = example({"error": "unknown_camera", "detail": "no camera with id 'x'"})
     error: str = Field(description="Stable machine-readable code, e.g. unknown_camera, unauthorized.")
     detail: str = Field(description="What is wrong, for people.")
 
@@ -25,32 +48,33 @@ class ErrorBody(Model):
 class Health(Model):
     """Liveness: 200 whenever the process serves; ``status`` says whether parts are degraded."""
 
-    model_config = ConfigDict(
-        extra="forbid",
-        json_schema_extra={
-            "examples": [
-                {
-                    "status": "degraded",
-                    "degraded": {"store": "disk full"},
-                    "cameras": {"cam0": "streaming", "cam1": "reconnecting"},
-                    "uptime_s": 3600.5,
-                }
-            ]
-        },
+    model_config = example(
+        {
+            "status": "degraded",
+            "degraded": {"store": "disk full"},
+            "cameras": {"cam0": "streaming", "cam1": "reconnecting"},
+            "outputs": {
+                "hls": "on: /api/v1/cameras/{camera}/hls/index.m3u8",
+                "rtsp": "off: not enabled (rtsp.enabled, or occupancy serve --rtsp HOST:PORT)",
+            },
+            "uptime_s": 3600.5,
+        }
     )
-    status: Literal["ok", "degraded"] = Field(
-        description="ok, or degraded when a part or a camera is failing."
-    )
+    status: Status = Field(description="ok, or degraded when a part or a camera is failing.")
     degraded: dict[str, str] = Field(description="Part or camera -> reason, for the parts not working fully.")
     cameras: dict[str, str] = Field(description="Camera id -> state (starting, streaming, stalled, ...).")
+    outputs: dict[str, str] = Field(
+        default_factory=dict,
+        description="Optional outputs (rtsp, hls) -> 'on: <url>' or 'off: <why>'.",
+    )
     uptime_s: float = Field(description="Seconds since the API started.")
 
 
 class HealthSummary(Model):
     """Liveness for a caller without the token (when one is set): only whether all is well."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"status": "degraded"}]})
-    status: Literal["ok", "degraded"] = Field(
+    model_config = example({"status": "degraded"})
+    status: Status = Field(
         description="ok, or degraded when a part or a camera is failing (send the token for which)."
     )
 
@@ -58,6 +82,7 @@ class HealthSummary(Model):
 class VideoInfo(Model):
     """What a Media Source Extensions player needs before it creates a SourceBuffer."""
 
+    model_config = example(_VIDEO)
     width: int = Field(description="Frame width in pixels.")
     height: int = Field(description="Frame height in pixels.")
     fps: float = Field(description="Nominal frame rate.")
@@ -68,58 +93,30 @@ class VideoInfo(Model):
 class CountDoc(Model):
     """The latest count of one camera; the fields are null before its first detection pass."""
 
-    model_config = ConfigDict(
-        extra="forbid",
-        json_schema_extra={
-            "examples": [
-                {
-                    "v": 1,
-                    "camera": "cam0",
-                    "count": 3,
-                    "smoothed": 3.0,
-                    "timestamp": "2026-01-01T12:00:00.250Z",
-                    "frame": 1234,
-                }
-            ]
-        },
-    )
-    v: int = Field(1, description="Document schema version.")
-    camera: str = Field(description="Camera id.")
-    count: int | None = Field(description="People counted in the frame (boxes left after ONMS in the ROI).")
-    smoothed: float | None = Field(description="Median of the last few counts.")
-    timestamp: str | None = Field(description="ISO 8601 UTC time of the result.")
-    frame: int | None = Field(description="Source frame index the count belongs to.")
+    model_config = example({"v": 1, "camera": "cam0", **_LATEST})
+    v: SchemaVersion = 1
+    camera: CameraId
+    count: LatestCount
+    smoothed: LatestSmoothed
+    timestamp: ResultTime
+    frame: ResultFrame
 
 
 class CameraSummary(Model):
-    """One configured camera with its live state and latest count."""
+    """One configured camera with its live state and latest count (null before the first pass)."""
 
-    model_config = ConfigDict(
-        extra="forbid",
-        json_schema_extra={
-            "examples": [
-                {
-                    "id": "cam0",
-                    "name": "Lobby",
-                    "source": "rtsp://10.0.0.5/stream1",
-                    "state": "streaming",
-                    "fps": 15.0,
-                    "detect_hz": 4.8,
-                    "count": 3,
-                    "smoothed": 3.0,
-                    "timestamp": "2026-01-01T12:00:00.250Z",
-                    "frame": 1234,
-                    "video": {
-                        "width": 1024,
-                        "height": 1024,
-                        "fps": 15.0,
-                        "codec": "avc1.64001f",
-                        "mime": 'video/mp4; codecs="avc1.64001f"',
-                    },
-                    "tags": [],
-                }
-            ]
-        },
+    model_config = example(
+        {
+            "id": "cam0",
+            "name": "Lobby",
+            "source": "rtsp://10.0.0.5/stream1",
+            "state": "streaming",
+            "fps": 15.0,
+            "detect_hz": 4.8,
+            **_LATEST,
+            "video": _VIDEO,
+            "tags": [],
+        }
     )
     id: str = Field(description="Camera id (used in URLs).")
     name: str = Field(description="Display name.")
@@ -127,10 +124,10 @@ class CameraSummary(Model):
     state: str = Field(description="starting, streaming, stalled, reconnecting, failed or stopped.")
     fps: float = Field(description="Measured source frame rate (frames/s).")
     detect_hz: float = Field(description="Measured detection passes per second.")
-    count: int | None = Field(description="Latest count (null before the first pass).")
-    smoothed: float | None = Field(description="Latest smoothed count.")
-    timestamp: str | None = Field(description="ISO 8601 UTC time of the latest count.")
-    frame: int | None = Field(description="Frame index of the latest count.")
+    count: LatestCount
+    smoothed: LatestSmoothed
+    timestamp: ResultTime
+    frame: ResultFrame
     video: VideoInfo | None = Field(
         description="The annotated stream's format (null until the encoder starts)."
     )
@@ -144,31 +141,30 @@ class DetectionDoc(Model):
         min_length=5, max_length=5, description="[cx, cy, w, h, angle in degrees clockwise]."
     )
     score: float = Field(description="Detector confidence in [0, 1].")
+    track_id: int | None = Field(
+        None,
+        description="The person's track id (stable across frames); absent before the track is confirmed.",
+    )
 
 
 class DetectionsDoc(Model):
     """The latest boxes and scores of one camera (empty before the first pass)."""
 
-    model_config = ConfigDict(
-        extra="forbid",
-        json_schema_extra={
-            "examples": [
-                {
-                    "v": 1,
-                    "camera": "cam0",
-                    "timestamp": "2026-01-01T12:00:00.250Z",
-                    "frame": 1234,
-                    "count": 1,
-                    "detections": [{"bbox": [512.0, 400.5, 60.0, 140.0, 35.0], "score": 0.91}],
-                }
-            ]
-        },
+    model_config = example(
+        {
+            "v": 1,
+            "camera": "cam0",
+            "timestamp": _LATEST["timestamp"],
+            "frame": _LATEST["frame"],
+            "count": 1,
+            "detections": [{"bbox": [512.0, 400.5, 60.0, 140.0, 35.0], "score": 0.91}],
+        }
     )
-    v: int = Field(1, description="Document schema version.")
-    camera: str = Field(description="Camera id.")
-    timestamp: str | None = Field(description="ISO 8601 UTC time of the result.")
-    frame: int | None = Field(description="Source frame index.")
-    count: int | None = Field(description="Number of detections counted.")
+    v: SchemaVersion = 1
+    camera: CameraId
+    timestamp: ResultTime
+    frame: ResultFrame
+    count: LatestCount
     detections: list[DetectionDoc] = Field(description="Boxes after ONMS.")
 
 
@@ -187,40 +183,41 @@ class HistoryPointDoc(Model):
 class HistoryDoc(Model):
     """A camera's count time series over ``[since, until)``."""
 
-    model_config = ConfigDict(
-        extra="forbid",
-        json_schema_extra={
-            "examples": [
+    model_config = example(
+        {
+            "camera": "cam0",
+            "since": "2026-01-01T11:00:00.000Z",
+            "until": "2026-01-01T12:00:00.000Z",
+            "step": 60.0,
+            "points": [
                 {
-                    "camera": "cam0",
-                    "since": "2026-01-01T11:00:00.000Z",
-                    "until": "2026-01-01T12:00:00.000Z",
-                    "step": 60.0,
-                    "points": [
-                        {
-                            "start": "2026-01-01T11:00:00.000Z",
-                            "t": 1767265200.0,
-                            "count": 2.4,
-                            "smoothed": 2.2,
-                            "min": 1,
-                            "max": 4,
-                            "samples": 240,
-                        }
-                    ],
+                    "start": "2026-01-01T11:00:00.000Z",
+                    "t": 1767265200.0,
+                    "count": 2.4,
+                    "smoothed": 2.2,
+                    "min": 1,
+                    "max": 4,
+                    "samples": 240,
                 }
-            ]
-        },
+            ],
+        }
     )
-    camera: str = Field(description="Camera id.")
+    camera: CameraId
     since: str = Field(description="Start of the window (ISO 8601 UTC, inclusive).")
     until: str = Field(description="End of the window (ISO 8601 UTC, exclusive).")
     step: float | None = Field(description="Seconds per bucket; null for raw rows.")
     points: list[HistoryPointDoc] = Field(description="Buckets in time order.")
 
 
+def media_responses(media_type: str, description: str, *statuses: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` of a route whose 200 is ``media_type`` (not JSON), with the errors."""
+    return {**error_responses(*statuses), 200: {"content": {media_type: {}}, "description": description}}
+
+
 def error_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` entries with :class:`ErrorBody` for each status."""
     text = {
+        400: "A combination of parameters the route refuses.",
         401: "Missing or wrong token.",
         404: "Unknown camera.",
         413: "Request body too large.",

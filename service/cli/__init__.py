@@ -1,5 +1,8 @@
 """The ``occupancy`` console script: one sub-command per module, loaded only when it runs.
 
+The one dispatcher for every command: the daemon's (``service.cli.*``) and the model tools beside the
+library they drive (``models.cli.*``: train, synth, eval, export; benchmarks in ``models.bench``).
+
 Exit codes: 0 ok; 2 bad usage or bad input, with one line on stderr saying what and where; 1 any
 other failure. Each command module defines ``add_arguments(parser)`` and ``run(args) -> int`` and
 keeps heavy imports (torch, av, fastapi) inside ``run``.
@@ -14,18 +17,19 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import NoReturn
 
-# command -> (module, one-line help); explicit and ordered.
+# command -> (module, one-line help); explicit and ordered. Modules are named, not imported, so
+# ``--help`` imports none of them (and models never imports service: the arrow points this way).
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("service.cli.demo", "run the daemon on the bundled sample clip with the bundled weights"),
     "serve": ("service.cli.serve", "run the daemon"),
     "config": ("service.cli.config", "check a configuration file"),
     "detect": ("service.cli.detect", "detect people in images or videos"),
     "label": ("service.cli.label", "pseudo-label frames with the fisheye teacher (a CEPDOF dataset)"),
-    "eval": ("service.cli.eval", "evaluate detections with the CEPDOF protocol"),
-    "train": ("service.cli.train", "train a detector"),
+    "eval": ("models.cli.eval", "evaluate detections with the CEPDOF protocol"),
+    "train": ("models.cli.train", "train a detector"),
     "adapt": ("service.cli.adapt", "fine-tune the SARM weights to one camera with the teacher's labels"),
-    "export": ("service.cli.export", "export a detector to ONNX or TorchScript"),
-    "synth": ("service.cli.synth", "render synthetic overhead-fisheye scenes"),
+    "export": ("models.cli.export", "export a detector to ONNX or TorchScript"),
+    "synth": ("models.cli.synth", "render synthetic overhead-fisheye scenes"),
     "bench": ("service.cli.bench", "print speed figures"),
     "watch": ("clients.watch", "live counts in the terminal"),
     "aggregate": ("service.cli.aggregate", "totals per group of cameras over Zenoh"),

@@ -3,7 +3,7 @@
 Takes frames from a camera URL (``--frames`` frames, ``--interval`` seconds apart), video files
 (every ``--every``-th frame), image folders or globs; skips near-duplicates; labels them with the
 fisheye teacher; fine-tunes the SARM weights (``--weights``; by default the shipped COCO-pretrained
-``models/weights/sarm-nanodet-v1.pt``, which adapts furthest: README, "Accuracy on real frames") within
+``models/weights/sarm-nanodet-v2.pt``, which adapts furthest: README, "Accuracy on real frames") within
 ``--minutes``; reports the agreement with the teacher on held-back frames before and after; and
 writes a weights file, with the calibrated counting threshold and all of this in its metadata, that
 ``--weights`` and ``model.weights`` accept (``models.train.adapt``). Bad input exits 2 before any
@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--out", required=True, metavar="WEIGHTS.pt", help="weights file to write")
     parser.add_argument(
-        "--weights", metavar="INIT", help="weights to start from (default: the bundled sarm-nanodet-v1.pt)"
+        "--weights", metavar="INIT", help="weights to start from (default: the bundled sarm-nanodet-v2.pt)"
     )
     parser.add_argument("--minutes", type=float, default=30.0, help="fine-tuning budget in minutes (30)")
     parser.add_argument("--max-frames", type=int, default=200, help="distinct frames kept at most (200)")

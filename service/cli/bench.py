@@ -1,6 +1,7 @@
 """``occupancy bench TARGET [OPTIONS]``: speed figures printed as a table, or JSON with ``--json``.
 
-Each target lives in ``service.bench.<target>`` with ``add_arguments(parser)`` and ``run(args)``;
+Each target lives in ``models.bench.<target>`` (the library's) or ``service.bench.<target>`` (the
+daemon's), with ``add_arguments(parser)`` and ``run(args)``;
 only the chosen one is imported. Figures are medians of several runs, with a baseline measured in the
 same process.
 """
@@ -11,12 +12,18 @@ import argparse
 import importlib
 
 TARGETS: dict[str, tuple[str, str]] = {
-    "geometry": ("service.bench.geometry", "rotated IoU and ONMS against a shapely loop"),
-    "detector": ("service.bench.detector", "whole detect() latency against a RAPiD-size reference"),
-    "synth": ("service.bench.synth", "synthetic renderer frames per second"),
-    "train": ("service.bench.train", "training step time: channels-last and frozen stem against NCHW"),
+    "geometry": ("models.bench.geometry", "rotated IoU and ONMS against a shapely loop"),
+    "detector": ("models.bench.detector", "whole detect() latency against a RAPiD-size reference"),
+    "synth": ("models.bench.synth", "synthetic renderer frames per second"),
+    "train": ("models.bench.train", "training step time: channels-last and frozen stem against NCHW"),
+    "tracker": ("models.bench.tracker", "multi-object tracker cost per frame with 50 people"),
     "pipeline": ("service.bench.pipeline", "daemon pipeline rates and latency"),
     "api": ("service.bench.api", "pipeline rates with many HTTP/WebSocket clients"),
+    "zenoh": ("service.bench.zenoh", "hub publish cost and count latency over Zenoh (loopback)"),
+    "video-out": (
+        "service.bench.video_out",
+        "glass-to-glass delay over RTSP and HLS; pipeline rates with RTSP and HLS clients",
+    ),
 }
 
 

@@ -6,6 +6,11 @@ With ``--json`` stdout is one JSON list in the CEPDOF results format
 count to ``DIR/<name>.jpg``. ``--detector teacher`` runs the COCO-trained rotate-and-detect teacher
 (``models.teacher``) instead of the SARM model, with the same output. An unreadable input stops the
 run before anything is printed (exit 2, one line).
+
+``--track`` runs the frames, in order, through one ``models.track.Tracker`` (a video, or a folder of a
+camera's images): each result then has an integer ``track_id`` and only boxes in confirmed tracks are
+given, each as its track's box (filtered centre, smoothed sides; ``models.track.tracker_thresholds``: the detector then keeps boxes down to a lower score for the
+tracker's second association stage; the counting threshold stays the confident one).
 """
 
 from __future__ import annotations
@@ -28,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--every", type=int, default=1, help="videos: every N-th frame (1)")
     parser.add_argument("--json", action="store_true", help="print one JSON list (CEPDOF results format)")
     parser.add_argument("--draw", metavar="DIR", help="write annotated images to DIR")
+    parser.add_argument(
+        "--track", action="store_true", help="track people across the frames: each result gets a track_id"
+    )
 
 
 def add_detector_arguments(parser: argparse.ArgumentParser) -> None:
@@ -117,6 +125,7 @@ def make_detector(args: argparse.Namespace) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     import cv2
+    import numpy as np
 
     from service.cli.frames import check_inputs, iter_frames
     from service.errors import UsageError
@@ -130,10 +139,36 @@ def run(args: argparse.Namespace) -> int:
         draw_dir.mkdir(parents=True, exist_ok=True)
     results: list[dict[str, object]] = []
     lines: list[str] = []
+    tracker = None
+    if args.track:
+        from models.track import tracker_thresholds
+
+        thresholds = tracker_thresholds(float(detector.conf_threshold))
+        try:
+            detector.conf_threshold = thresholds["low_score"]
+        except AttributeError:  # the teacher's threshold is fixed: no low-score stage
+            thresholds["low_score"] = thresholds["high_score"]
     for name, image in iter_frames(inputs, every=args.every, prefix_videos=len(inputs) > 1):
         found = detector.detect(image)
-        for box, score in zip(found.boxes.tolist(), found.scores.tolist(), strict=True):
-            results.append({"image_id": name, "bbox": [round(v, 2) for v in box], "score": round(score, 4)})
+        if args.track:
+            from models.track import Tracker, TrackerConfig
+
+            if tracker is None:
+                height, width = image.shape[:2]
+                tracker = Tracker(TrackerConfig.for_image(width, height, **thresholds))
+            tracked = tracker.update(found.boxes, found.scores).tracks  # confirmed, seen in this frame
+            found = type(found)(
+                boxes=np.array([t.box for t in tracked], dtype=np.float32).reshape(-1, 5),
+                scores=np.array([t.score for t in tracked], dtype=np.float32),
+            )
+            for t in tracked:  # the track's box: filtered centre, smoothed sides
+                results.append({"image_id": name, "bbox": [round(float(v), 2) for v in t.box],
+                                "score": round(t.score, 4), "track_id": t.track_id})  # fmt: skip
+        else:
+            for box, score in zip(found.boxes.tolist(), found.scores.tolist(), strict=True):
+                results.append(
+                    {"image_id": name, "bbox": [round(v, 2) for v in box], "score": round(score, 4)}
+                )
         lines.append(f"{name}: {len(found)} people")
         if draw_dir is not None:
             out = draw_dir / f"{name}.jpg"

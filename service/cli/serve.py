@@ -36,6 +36,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/router:7447"
     )
+    parser.add_argument(
+        "--rtsp",
+        metavar="HOST:PORT",
+        help="also serve each camera at rtsp://HOST:PORT/{camera} (needs python3-gi and "
+        "gir1.2-gst-rtsp-server-1.0; port 0: any free port)",
+    )
     parser.add_argument("--data-dir", metavar="DIR", help="writable folder for the history database")
     parser.add_argument("--weights", metavar="FILE", help="detector weights (default: the bundled ones)")
     parser.add_argument(
@@ -57,6 +63,7 @@ def build_config(args: argparse.Namespace) -> DaemonConfig:
         zenoh_listen=args.zenoh_listen,
         zenoh_connect=args.zenoh_connect,
         data_dir=args.data_dir,
+        rtsp=getattr(args, "rtsp", None),
     )
     from pydantic import ValidationError
 
@@ -78,6 +85,8 @@ def announce(daemon: Daemon) -> None:
         host = daemon.config.http.host
         shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
         print(f"serving http://{shown}:{daemon.http_port}/", flush=True)
+    if daemon.rtsp is not None:
+        print(f"serving {daemon.rtsp.url('{camera}')}", flush=True)
     cams = ", ".join(f"{r.camera.id}={r.display_source}" for r in daemon.readers)
     print(f"cameras: {cams}", flush=True)
 

@@ -1,4 +1,5 @@
-"""Reading the YAML configuration file, locating errors in it, and applying command-line overrides.
+"""Reading the YAML configuration file, locating errors in it, and applying command-line overrides
+(and the environment's token, :func:`resolve_token`).
 
 Every problem is a ``UsageError`` whose message is one line with the place:
 ``daemon.yaml:7:5: cameras[0].fps: Input should be greater than 0``.
@@ -6,17 +7,29 @@ Every problem is a ``UsageError`` whose message is one line with the place:
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
 import yaml
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, SecretStr, ValidationError
 
-from service.config.model import CameraConfig, DaemonConfig
+from service.config.model import CameraConfig, DaemonConfig, HttpConfig
 from service.errors import UsageError
 
 M = TypeVar("M", bound=BaseModel)
+
+TOKEN_ENV = "OCCUPANCY_TOKEN"
+"""The API token from the environment; it overrides ``http.token`` (keeps it out of the file)."""
+
+
+def resolve_token(config: HttpConfig) -> SecretStr | None:
+    """The token in force: the environment's, else the config's; ``None`` when neither is set."""
+    env = os.environ.get(TOKEN_ENV, "").strip()
+    if env:
+        return SecretStr(env)
+    return config.token
 
 
 def read_config_text(path: str | Path) -> str:
@@ -36,15 +49,18 @@ def parse_yaml_model(text: str, source: str, model: type[M], *, shape: str, empt
     ``shape`` ends the message for a file that is not a mapping ("the file must be ..."); an empty
     file means all defaults when ``empty_ok``.
     """
-    try:
-        data = yaml.safe_load(text)
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    loader = yaml.SafeLoader(text)
+    try:  # parsed once: the node tree locates errors, the data is constructed from it
+        root = loader.get_single_node()
+        data = loader.construct_document(root) if root is not None else None
     except yaml.MarkedYAMLError as err:
         mark = err.problem_mark or err.context_mark
         where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
         raise UsageError(f"{where}: invalid YAML: {err.problem or err}") from None
     except yaml.YAMLError as err:
         raise UsageError(f"{source}: invalid YAML: {err}") from None
+    finally:
+        loader.dispose()
     if data is None and empty_ok:
         data = {}
     if not isinstance(data, dict):
@@ -125,11 +141,11 @@ def find_node(root: yaml.Node, loc: Sequence[Any], *, key: bool = False) -> yaml
     return node
 
 
-def parse_host_port(text: str) -> tuple[str, int]:
+def parse_host_port(text: str, flag: str = "--http") -> tuple[str, int]:
     """``"127.0.0.1:8080"`` -> ``("127.0.0.1", 8080)``; ``"[::1]:80"`` and ``":8080"`` too."""
     host, sep, port = text.rpartition(":")
     if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise UsageError(f"--http {text}: expected HOST:PORT with a port 0-65535")
+        raise UsageError(f"{flag} {text}: expected HOST:PORT with a port 0-65535")
     host = host.strip("[]") or "127.0.0.1"
     return host, int(port)
 
@@ -143,11 +159,13 @@ def apply_overrides(
     zenoh_listen: Sequence[str] = (),
     zenoh_connect: Sequence[str] = (),
     data_dir: str | Path | None = None,
+    rtsp: str | None = None,
 ) -> DaemonConfig:
     """A copy of ``config`` with command-line flags applied (flags win over the file).
 
     ``sources`` replace the file's cameras with ``cam0``, ``cam1``, ... in order; ``loop`` makes
-    every camera loop; ``zenoh_listen``/``zenoh_connect`` replace the file's endpoint lists.
+    every camera loop; ``zenoh_listen``/``zenoh_connect`` replace the file's endpoint lists; ``rtsp``
+    (``HOST:PORT``) turns the RTSP server on there.
     """
     data = config.model_dump(mode="python")
     try:
@@ -167,6 +185,10 @@ def apply_overrides(
             data["zenoh"]["connect"] = list(zenoh_connect)
         if data_dir is not None:
             data["data_dir"] = Path(data_dir)
+        if rtsp is not None:
+            host, port = parse_host_port(rtsp, "--rtsp")
+            # ":8554": the HTTP host
+            data["rtsp"].update(enabled=True, host=host if rtsp.rpartition(":")[0] else None, port=port)
         return DaemonConfig.model_validate(data)
     except ValidationError as err:
         first = err.errors()[0]

@@ -1,6 +1,6 @@
 """Pydantic models of the configuration file. Unknown keys are refused; every field is documented.
 
-Sections: ``cameras``, ``model``, ``video``, ``zenoh``, ``http``, ``store``. Defaults work: a file with
+Sections: ``cameras``, ``model``, ``video``, ``zenoh``, ``http``, ``store``, ``hls``, ``rtsp``. Defaults work: a file with
 only one camera's ``source`` runs.
 """
 
@@ -9,10 +9,10 @@ from __future__ import annotations
 import ipaddress
 import re
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 from urllib.parse import urlsplit
 
-from pydantic import BaseModel, ConfigDict, Field, SecretStr, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, SecretStr, field_validator, model_validator
 
 
 class Section(BaseModel):
@@ -40,6 +40,119 @@ class PolygonRoi(Section):
 
 
 Roi = Annotated[CircleRoi | PolygonRoi, Field(discriminator="type")]
+
+ZONE_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+def _zone_id(value: str) -> str:
+    if not ZONE_ID.match(value):
+        raise ValueError("must be 1-64 letters, digits, '-' or '_' (it is part of URLs and Zenoh keys)")
+    return value
+
+
+def _inside_image(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    for x, y in points:
+        if x < 0 or y < 0:
+            raise ValueError(
+                f"point [{x:g}, {y:g}] is outside the image (pixels count from 0 at the top left)"
+            )
+    return points
+
+
+class CircleZone(CircleRoi):
+    """A named circular zone: its people are counted and their dwell times kept."""
+
+    id: Annotated[str, AfterValidator(_zone_id)] = Field(
+        title="Zone id",
+        description="Letters, digits, '-' and '_'; unique per camera; used in URLs and Zenoh keys.",
+    )
+
+    @model_validator(mode="after")
+    def _centre_inside(self) -> CircleZone:
+        _inside_image([(self.cx, self.cy)])
+        return self
+
+
+class PolygonZone(PolygonRoi):
+    """A named polygonal zone: its people (box centres inside) are counted and their dwell times kept."""
+
+    id: Annotated[str, AfterValidator(_zone_id)] = Field(
+        title="Zone id",
+        description="Letters, digits, '-' and '_'; unique per camera; used in URLs and Zenoh keys.",
+    )
+
+    @field_validator("points")
+    @classmethod
+    def _points_inside(cls, points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        return _inside_image(points)
+
+
+Zone = Annotated[CircleZone | PolygonZone, Field(discriminator="type")]
+
+
+class LineConfig(Section):
+    """A named counting line (a doorway): people crossing it are counted in and out."""
+
+    id: Annotated[str, AfterValidator(_zone_id)] = Field(
+        title="Line id",
+        description="Letters, digits, '-' and '_'; unique per camera; used in URLs and Zenoh keys.",
+    )
+    points: tuple[tuple[float, float], tuple[float, float]] = Field(
+        title="End points", description="The two ends [[x1, y1], [x2, y2]] in original image pixels."
+    )
+    in_side: Literal["left", "right"] = Field(
+        "right",
+        title="Inside",
+        description="Which side counts as in, looking from the first point to the second on the image "
+        "(x right, y down).",
+    )
+
+    @field_validator("points")
+    @classmethod
+    def _nonzero(
+        cls, points: tuple[tuple[float, float], tuple[float, float]]
+    ) -> tuple[tuple[float, float], tuple[float, float]]:
+        (x1, y1), (x2, y2) = points
+        if x1 == x2 and y1 == y2:
+            raise ValueError("the line has zero length (both points are the same)")
+        _inside_image(list(points))
+        return points
+
+
+class TrackingConfig(Section):
+    """The people tracker (``models.track``): ids across frames, door lines and zones."""
+
+    enabled: bool = Field(True, description="Track people across frames (track ids on boxes, zones, lines).")
+    count: Literal["detections", "tracks"] = Field(
+        "detections",
+        description="The camera's count: 'detections' (default) the boxes of each pass inside the ROI, "
+        "as without tracking; 'tracks' the confirmed tracks seen in the pass inside the ROI (a "
+        "one-frame false box never counts; a new person counts from their second pass).",
+    )
+    hold_passes: int = Field(
+        5,
+        ge=0,
+        le=100,
+        description="With count 'tracks': a confirmed track missed for up to this many "
+        "passes still counts (a missed detection does not drop the count).",
+    )
+    confirm_hits: int = Field(2, ge=1, le=30, description="Matched frames before a new track is confirmed.")
+    max_lost: int = Field(
+        30, ge=0, le=600, description="Frames a track survives unseen before it is dropped."
+    )
+    line_hysteresis_px: float = Field(
+        6.0,
+        ge=0,
+        le=200,
+        description="Dead band either side of a line, pixels: jitter inside it never counts.",
+    )
+    zone_exit_after_s: float = Field(
+        2.0,
+        ge=0,
+        le=600,
+        description="A person unseen this long has left a zone (the visit ends when last seen).",
+    )
+
 
 CAMERA_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
@@ -71,6 +184,16 @@ class CameraConfig(Section):
         None, gt=0, le=120, description="Cap on frames taken from the source per second."
     )
     roi: Roi | None = Field(None, title="Region of interest", description="Only people inside are counted.")
+    zones: list[Zone] = Field(
+        default_factory=list,
+        description="Named polygons or circles: each one's count and the dwell times of the people in it.",
+    )
+    lines: list[LineConfig] = Field(
+        default_factory=list, description="Named two-point counting lines (doorways) with in/out totals."
+    )
+    tracking: TrackingConfig = Field(
+        default_factory=lambda: TrackingConfig(), description="Tracking, the kind of count, lines and zones."
+    )
     enabled: bool = Field(True, description="Set false to keep a camera in the file without running it.")
     open_timeout_s: float = Field(
         10.0, gt=0, le=120, description="Give up opening the source after this many seconds."
@@ -105,6 +228,16 @@ class CameraConfig(Section):
         if not self.name:
             self.name = self.id
         return self
+
+    @field_validator("zones", "lines")
+    @classmethod
+    def _unique_zone_ids(cls, items: list[Any]) -> list[Any]:
+        seen: set[str] = set()
+        for item in items:
+            if item.id in seen:
+                raise ValueError(f"id {item.id!r} appears twice")
+            seen.add(item.id)
+        return items
 
 
 class ModelConfig(Section):
@@ -284,6 +417,12 @@ class ZenohConfig(Section):
         return value
 
 
+HostPatterns = Annotated[list[str], AfterValidator(lambda hosts: [check_host_pattern(h) for h in hosts])]
+"""``Host`` names to accept (``allowed_hosts`` of the daemon and the aggregator), each checked."""
+Origins = Annotated[list[str], AfterValidator(lambda origins: [check_origin(o) for o in origins])]
+"""Browser origins (``allowed_origins``, ``cors_origins``), each checked and normalized."""
+
+
 class HttpConfig(Section):
     """The HTTP/WebSocket API and the web pages."""
 
@@ -301,18 +440,18 @@ class HttpConfig(Section):
         "answer is only the status, ok or degraded.",
     )
     open_metrics: bool = Field(False, description="Serve /metrics without the token.")
-    allowed_hosts: list[str] = Field(
+    allowed_hosts: HostPatterns = Field(
         default_factory=list,
         description="Host header names accepted besides localhost, 127.0.0.1, [::1] and the bound "
         "address (any IP address when bound to 0.0.0.0 or ::), e.g. [occupancy.local, '*.site.example']; "
         "others get 400 (DNS rebinding). '*' accepts any Host: only behind a proxy that checks it.",
     )
-    allowed_origins: list[str] = Field(
+    allowed_origins: Origins = Field(
         default_factory=list,
         description="Browser origins allowed on WebSockets and state-changing requests besides the "
         "same-origin pages of the allowed hosts and cors_origins, e.g. [https://dash.example]; '*' any.",
     )
-    cors_origins: list[str] = Field(
+    cors_origins: Origins = Field(
         default_factory=list,
         description="Origins of other sites allowed to read the API (CORS headers); also allowed on "
         "WebSockets.",
@@ -348,16 +487,6 @@ class HttpConfig(Section):
         if value is not None and not value.get_secret_value().strip():
             return None  # an empty token means none (as an empty OCCUPANCY_TOKEN does)
         return value
-
-    @field_validator("allowed_hosts")
-    @classmethod
-    def _check_hosts(cls, hosts: list[str]) -> list[str]:
-        return [check_host_pattern(h) for h in hosts]
-
-    @field_validator("allowed_origins", "cors_origins")
-    @classmethod
-    def _check_origins(cls, origins: list[str]) -> list[str]:
-        return [check_origin(o) for o in origins]
 
 
 DEFAULT_PORTS = {"http": 80, "https": 443}
@@ -428,6 +557,63 @@ def check_origin(value: str) -> str:
     return f"{scheme}://{host}{shown_port}"  # as a browser sends it: no default port
 
 
+class HlsConfig(Section):
+    """HLS (``GET /api/v1/cameras/{id}/hls/index.m3u8``): fMP4 segments of the annotated stream."""
+
+    enabled: bool = Field(True, description="Serve HLS for players without Media Source Extensions.")
+    segment_s: float = Field(
+        1.0,
+        ge=0.1,
+        le=30,
+        title="Segment length",
+        description="Shortest segment in seconds; a segment ends at the first keyframe at or after it, so "
+        "segments are a whole number of GOPs long (video.gop frames at the camera's rate).",
+    )
+    part_s: float = Field(
+        0.2,
+        ge=0,
+        le=5,
+        title="Partial segment length",
+        description="Low-Latency HLS: longest partial segment in seconds (whole frames; parts, preload "
+        "hints and blocking playlist reloads); 0 turns LL-HLS off. At most segment_s.",
+    )
+    playlist_segments: int = Field(
+        6, ge=2, le=60, description="Segments listed in the (sliding window) playlist."
+    )
+    idle_stop_s: float = Field(
+        30.0,
+        gt=0,
+        le=3600,
+        description="Stop cutting segments for a camera when no HLS request came for this many seconds.",
+    )
+
+    @model_validator(mode="after")
+    def _part_fits(self) -> HlsConfig:
+        if self.part_s > self.segment_s:
+            raise ValueError("part_s must be at most segment_s (or 0: no partial segments)")
+        return self
+
+
+class RtspConfig(Section):
+    """The RTSP server (``rtsp://HOST:PORT/{camera}``): GStreamer's gst-rtsp-server in a sidecar process."""
+
+    enabled: bool = Field(False, description="Serve each camera's annotated H.264 over RTSP.")
+    host: str | None = Field(None, description="Address to bind; http.host when empty.")
+    port: int = Field(8554, ge=0, le=65535, description="TCP port of the RTSP server; 0 picks a free one.")
+    user: str = Field(
+        "occupancy",
+        min_length=1,
+        max_length=64,
+        pattern=r"^[^:\s]+$",
+        description="RTSP user name when a token is set; the password is the HTTP token (http.token).",
+    )
+    python: str = Field(
+        "/usr/bin/python3",
+        description="Interpreter with GStreamer's Python bindings (Debian: python3-gi, "
+        "gir1.2-gst-rtsp-server-1.0) that runs the RTSP server process.",
+    )
+
+
 class StoreConfig(Section):
     """The SQLite count history."""
 
@@ -445,6 +631,8 @@ class DaemonConfig(Section):
     zenoh: ZenohConfig = Field(default_factory=ZenohConfig, description="Zenoh publishing.")
     http: HttpConfig = Field(default_factory=HttpConfig, description="HTTP API and web pages.")
     store: StoreConfig = Field(default_factory=StoreConfig, description="Count history.")
+    hls: HlsConfig = Field(default_factory=HlsConfig, description="HLS output.")
+    rtsp: RtspConfig = Field(default_factory=RtspConfig, description="RTSP output.")
     data_dir: Path = Field(Path("./occupancy-data"), description="Writable folder for the history database.")
     log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="Log verbosity.")
     frame_path_nice: int = Field(

@@ -4,7 +4,7 @@ No network code here: results go to the hub (``service.hub``), which publishers 
 """
 
 from service.pipeline.detect import BatchDetector, CameraSlot, DetectWorker, Overlay
-from service.pipeline.encode import H264Encoder, codec_string
+from service.pipeline.encode import H264Encoder
 from service.pipeline.output import CameraOutput
 from service.pipeline.pipeline import Pipeline
 
@@ -16,5 +16,4 @@ __all__ = [
     "H264Encoder",
     "Overlay",
     "Pipeline",
-    "codec_string",
 ]

@@ -14,8 +14,9 @@ import numpy as np
 from service.config.model import CameraConfig
 from service.hub import CameraHub
 from service.pipeline.count import MedianSmoother, inside_roi
+from service.pipeline.track import CameraTracking, TrackStep
 from service.sources.frame import Frame, LatestFrame
-from service.types import CountSnapshot, Detection, people_count
+from service.types import CountSnapshot, Detection, LineFigure, ZoneFigure, people_count
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +43,12 @@ class Overlay:
     frame: int
     smoothed: float | None = None
     """The smoothed count of the same pass (``CountSnapshot.smoothed``); None: the raw count."""
+    track_ids: np.ndarray | None = None
+    """``[N]`` int64 track id of each box (0: none yet); None when tracking is off."""
+    trails: tuple[tuple[int, tuple[tuple[float, float], ...]], ...] = ()
+    """``(track id, recent centres in original pixels)`` of the tracks seen in this pass."""
+    track: TrackStep | None = None
+    """The pass's zone states and line totals (None when tracking is off)."""
 
     @property
     def people(self) -> int:
@@ -63,6 +70,10 @@ class CameraSlot:
     last_index: int = -1
     next_due: float = 0.0
     overlay: Overlay | None = field(default=None)
+    tracking: CameraTracking | None = None
+    """Built at the first pass (it needs the frame size) when ``config.tracking.enabled``."""
+    line_totals: dict[str, tuple[int, int]] = field(default_factory=dict)
+    """Stored ``{line: (in, out)}`` totals the camera's lines start from (a restart keeps them)."""
 
 
 SnapshotSink = Callable[[CountSnapshot], None]
@@ -169,22 +180,71 @@ class DetectWorker:
                         self.errors += 1
                         log.exception("camera %s: publishing a count failed (contained)", slot.config.id)
 
+    @staticmethod
+    def _zones(step: TrackStep | None) -> tuple[ZoneFigure, ...]:
+        if step is None:
+            return ()
+        return tuple(
+            ZoneFigure(z.zone, z.count, z.mean_dwell_s, z.max_dwell_s, z.track_ids) for z in step.zones
+        )
+
+    @staticmethod
+    def _lines(step: TrackStep | None) -> tuple[LineFigure, ...]:
+        if step is None:
+            return ()
+        return tuple(
+            LineFigure(
+                line, n_in, n_out, tuple((c.track_id, c.direction) for c in step.crossings if c.line == line)
+            )
+            for line, (n_in, n_out) in step.totals.items()
+        )
+
+    @staticmethod
+    def _track(slot: CameraSlot, frame: Frame, boxes: np.ndarray, scores: np.ndarray) -> TrackStep | None:
+        """Run the pass through the camera's tracker, lines and zones (None when tracking is off)."""
+        if not slot.config.tracking.enabled:
+            return None
+        if slot.tracking is None:
+            width, height = frame.original_size
+            if not width or not height:
+                height, width = (round(v * frame.scale) for v in frame.image.shape[:2])
+            slot.tracking = CameraTracking.from_config(slot.config, width, height)
+            slot.tracking.restore_totals(slot.line_totals)
+        return slot.tracking.step(boxes, scores, frame.timestamp)
+
     def _publish(self, slot: CameraSlot, frame: Frame, result: Any) -> None:
         boxes = np.array(result.boxes, dtype=np.float32).reshape(-1, 5)
         scores = np.asarray(result.scores, dtype=np.float32).reshape(-1)
         if frame.scale != 1.0:
             boxes[:, :4] *= frame.scale  # working pixels -> original pixels
         counted = inside_roi(boxes, slot.config.roi)
-        count = int(counted.sum())
+        step = self._track(slot, frame, boxes, scores)
+        if step is not None and slot.config.tracking.count == "tracks":
+            # confirmed tracks inside the ROI: seen in this pass, or missed for a few passes
+            count = int((counted & (step.track_ids > 0)).sum()) + int(
+                inside_roi(step.held, slot.config.roi).sum()
+            )
+        else:
+            count = int(counted.sum())
         smoothed = slot.smoother.add(count)
         now = time.monotonic()
         slot.last_index = frame.index
         slot.next_due = now + slot.min_interval_s if slot.min_interval_s else 0.0
         slot.cam.detect_rate.tick(now)
-        slot.overlay = Overlay(boxes, counted, count, frame.index, smoothed)
+        ids = step.track_ids if step is not None else np.zeros(len(boxes), dtype=np.int64)
+        trails: tuple[tuple[int, tuple[tuple[float, float], ...]], ...] = ()
+        if step is not None and slot.tracking is not None:
+            seen = {int(i) for i in ids if i > 0}
+            trails = tuple((k, tuple(v)) for k, v in slot.tracking.trails.items() if k in seen)
+        slot.overlay = Overlay(boxes, counted, count, frame.index, smoothed,
+                               None if step is None else ids, trails, step)  # fmt: skip
         detections = tuple(
-            Detection((float(b[0]), float(b[1]), float(b[2]), float(b[3]), float(b[4])), float(s))
-            for b, s, inside in zip(boxes, scores, counted, strict=True)
+            Detection(
+                (float(b[0]), float(b[1]), float(b[2]), float(b[3]), float(b[4])),
+                float(s),
+                int(t) if t > 0 else None,
+            )
+            for b, s, t, inside in zip(boxes, scores, ids, counted, strict=True)
             if inside
         )
         snapshot = CountSnapshot(
@@ -195,6 +255,8 @@ class DetectWorker:
             frame=frame.index,
             detections=detections,
             latency_s=time.monotonic() - frame.arrival,
+            zones=self._zones(step),
+            lines=self._lines(step),
         )
         slot.cam.counters.detections_run += 1
         slot.cam.counts.publish(snapshot)

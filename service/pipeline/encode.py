@@ -8,41 +8,12 @@ from fractions import Fraction
 
 import numpy as np
 
+from clients.wire import codec_string, parameter_sets
 from service.config.model import VideoConfig
 from service.types import CameraId, VideoFormat, VideoSample
 
 PTS_HZ = 90_000
 """Presentation timestamps count 1/90000 s (the RTP/MPEG-TS video clock)."""
-
-_START4 = b"\x00\x00\x00\x01"
-NAL_SPS, NAL_PPS, NAL_IDR = 7, 8, 5
-
-
-def split_annexb(data: bytes) -> list[bytes]:
-    """NAL units (without start codes) of an Annex-B byte string."""
-    units: list[bytes] = []
-    i, n = 0, len(data)
-    starts: list[tuple[int, int]] = []  # (start code position, payload position)
-    while True:
-        j = data.find(b"\x00\x00\x01", i)
-        if j < 0:
-            break
-        begin = j - 1 if j > 0 and data[j - 1] == 0 else j
-        starts.append((begin, j + 3))
-        i = j + 3
-    for k, (_, payload) in enumerate(starts):
-        end = starts[k + 1][0] if k + 1 < len(starts) else n
-        unit = data[payload:end]
-        if unit:
-            units.append(unit)
-    return units
-
-
-def codec_string(sps: bytes) -> str:
-    """RFC 6381 ``avc1.PPCCLL`` from an SPS NAL unit (header byte first): ``avc1.42e01f`` etc."""
-    if len(sps) < 4:
-        raise ValueError("SPS too short")
-    return f"avc1.{sps[1]:02x}{sps[2]:02x}{sps[3]:02x}"
 
 
 def output_size(width: int, height: int, max_side: int) -> tuple[int, int]:
@@ -122,13 +93,7 @@ class H264Encoder:
         return samples
 
     def _format_from(self, data: bytes) -> VideoFormat:
-        sps = pps = b""
-        for unit in split_annexb(data):
-            kind = unit[0] & 0x1F
-            if kind == NAL_SPS and not sps:
-                sps = unit
-            elif kind == NAL_PPS and not pps:
-                pps = unit
+        sps, pps = parameter_sets(data)
         if not sps or not pps:
             raise RuntimeError("x264 keyframe without SPS/PPS (repeat-headers not honoured)")
         return VideoFormat(

@@ -3,16 +3,17 @@
 from __future__ import annotations
 
 import logging
-import threading
 
 import numpy as np
 
 from service.config.model import VideoConfig
 from service.pipeline.annotate import Placement, compose, draw, fit
+from service.pipeline.annotate_tracks import draw_tracks
 from service.pipeline.detect import CameraSlot
 from service.pipeline.encode import PTS_HZ, H264Encoder, output_size
 from service.sources.frame import Frame
 from service.sources.priority import FRAME_PATH_NICE, lower_current_thread
+from service.worker import Worker
 
 log = logging.getLogger(__name__)
 
@@ -53,7 +54,7 @@ class RateCap:
         return True
 
 
-class CameraOutput:
+class CameraOutput(Worker):
     """Takes each new frame from the camera's mailbox (the newest when it falls behind), draws the
     latest ``Overlay`` on a copy scaled to ``video.max_side``, encodes it with the camera's one
     ``H264Encoder`` and publishes: ``cam.video_format`` (before the first sample), ``cam.video``
@@ -67,8 +68,7 @@ class CameraOutput:
 
     def __init__(self, slot: CameraSlot, video: VideoConfig, *, nice: int = FRAME_PATH_NICE) -> None:
         self.slot, self.video, self.nice = slot, video, nice
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"output-{slot.config.id}", daemon=True)
+        super().__init__(f"output-{slot.config.id}")
         self.encoder: H264Encoder | None = None
         self._placement: Placement | None = None
         self._placed_for: tuple[int, int] = (0, 0)
@@ -76,16 +76,6 @@ class CameraOutput:
         self.errors = 0
         self.cap = RateCap(video.fps)
         """The ``video.fps`` cap (``cap.skipped``: frames it left out)."""
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-
-    def join(self, timeout: float | None = None) -> bool:
-        self._thread.join(timeout)
-        return not self._thread.is_alive()
 
     def _run(self) -> None:
         lower_current_thread(self.nice)  # counts first: the detector gets the CPU when it is short
@@ -145,6 +135,7 @@ class CameraOutput:
             frame.timestamp,
             raw=raw,
         )
+        draw_tracks(out, self._placement, overlay, self.slot.config)
         assert self._t0 is not None
         pts = round((frame.arrival - self._t0) * PTS_HZ)
         samples = encoder.encode(out, pts)

@@ -32,8 +32,10 @@ class Pipeline:
         sinks: Sequence[SnapshotSink] = (),
         nice: int = FRAME_PATH_NICE,
         camera_detectors: dict[str, BatchDetector] | None = None,
+        line_totals: dict[str, dict[str, tuple[int, int]]] | None = None,
     ) -> None:
-        """``camera_detectors`` maps a camera id to its own detector (cameras with their own weights)."""
+        """``camera_detectors`` maps a camera id to its own detector (cameras with their own weights);
+        ``line_totals`` gives each camera's stored ``{line: (in, out)}`` totals to start from."""
         self.wake = threading.Event()
         self.slots: list[CameraSlot] = []
         for camera in cameras:
@@ -48,6 +50,7 @@ class Pipeline:
                     smoother=MedianSmoother(model.smoothing_window),
                     min_interval_s=1.0 / model.detect_hz if model.detect_hz else 0.0,
                     detector_key=camera.id if camera.id in (camera_detectors or {}) else "",
+                    line_totals=dict((line_totals or {}).get(camera.id, {})),
                 )
             )
         self.detect = DetectWorker(

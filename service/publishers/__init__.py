@@ -6,6 +6,9 @@
   retry and backoff (also used by ``occupancy aggregate``).
 - :mod:`service.publishers.zenoh_wire` - what goes on the wire: the video attachment and the
   history query's parameters and reply.
+- :mod:`service.publishers.rtsp` - ``RtspPublisher``: each camera's H.264 at
+  ``rtsp://HOST:PORT/{camera}``, through GStreamer's gst-rtsp-server in a child process
+  (:mod:`service.publishers.rtsp_sidecar`, run by the system Python with ``python3-gi``).
 - :mod:`service.publishers.buffers` - the bounded hand-over buffers between the frame path and the
   publisher threads.
 

@@ -5,6 +5,10 @@ Keys, with ``prefix`` = ``ZenohConfig.key_prefix`` (default ``occupancy``):
 - ``{prefix}/{camera}/count`` - ``CountSnapshot.count_json()`` (``application/json``), one per
   detection pass; also a queryable answering the latest count.
 - ``{prefix}/{camera}/detections`` - ``CountSnapshot.detections_json()`` per detection pass.
+- ``{prefix}/{camera}/zones/{zone}/count`` - ``{"v", "camera", "timestamp", "frame", "zone", "count",
+  "mean_dwell_s", "max_dwell_s", "track_ids"}`` per pass of a camera with zones (``cameras[].zones``).
+- ``{prefix}/{camera}/lines/{line}`` - ``{"v", "camera", "timestamp", "frame", "line", "in", "out",
+  "crossings"}`` per pass of a camera with counting lines (in/out totals, this pass's crossings).
 - ``{prefix}/{camera}/status`` - ``CameraStatus.to_json()`` on each state change.
 - ``{prefix}/{camera}/video`` - one H.264 Annex-B access unit per sample (``video/h264``), SPS and
   PPS before every keyframe; the attachment (26 bytes, little-endian) is described in
@@ -43,18 +47,26 @@ from typing import Any
 
 import zenoh
 
+from clients.wire import encode_video_attachment
 from service.config.model import ZenohConfig
 from service.hub import Hub, Unsubscribe
 from service.publishers.buffers import DropOldest, LatestMailbox
-from service.publishers.zenoh_session import SessionKeeper, session_config
+from service.publishers.zenoh_session import KeptSession, SessionKeeper, session_config
 from service.publishers.zenoh_wire import (
     BadQuery,
-    encode_video_attachment,
     error_document,
     history_document,
     parse_history_request,
 )
-from service.types import CameraId, CameraStatus, CountSnapshot, HistoryReader, VideoSample, ZenohLink
+from service.types import (
+    CameraId,
+    CameraStatus,
+    CountSnapshot,
+    HistoryReader,
+    VideoSample,
+    ZenohLink,
+    iso_utc,
+)
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +77,7 @@ def _json(doc: dict[str, object]) -> bytes:
     return json.dumps(doc, separators=(",", ":")).encode()
 
 
-class ZenohPublisher:
+class ZenohPublisher(KeptSession):
     """Publish a hub's cameras over Zenoh (see the module docstring for keys and threads).
 
     ``start()`` returns at once; the session opens in the background. ``close()`` returns within
@@ -162,17 +174,6 @@ class ZenohPublisher:
         self._publishers.clear()
         self._queryables.clear()
 
-    def __enter__(self) -> ZenohPublisher:
-        return self.start()
-
-    def __exit__(self, *_: object) -> None:
-        self.close()
-
-    @property
-    def connected(self) -> bool:
-        """True once the session is open and has at least one router or peer."""
-        return self._keeper.opened.is_set() and bool(self._keeper.neighbours)
-
     @property
     def session(self) -> zenoh.Session | None:
         return self._keeper.session
@@ -210,6 +211,8 @@ class ZenohPublisher:
     def _on_count(self, snapshot: CountSnapshot) -> None:
         self._state.put(("count", snapshot.camera), snapshot)
         self._state.put(("detections", snapshot.camera), snapshot)
+        if snapshot.zones or snapshot.lines:
+            self._state.put(("analytics", snapshot.camera), snapshot)
 
     # -- session setup (keeper thread) ---------------------------------------------------------
     def _key(self, camera: CameraId, kind: str) -> str:
@@ -280,8 +283,27 @@ class ZenohPublisher:
                 if kind == "count":
                     if self._put("count", camera, _json(snapshot.count_json())):
                         self._counters["counts_published"] += 1
+                elif kind == "analytics":
+                    self._put_analytics(camera, snapshot)
                 elif self._put("detections", camera, _json(snapshot.detections_json())):
                     self._counters["detections_published"] += 1
+
+    def _put_analytics(self, camera: CameraId, snapshot: CountSnapshot) -> None:
+        """Each zone's and line's figures on its own key (``zones/{zone}/count``, ``lines/{line}``)."""
+        session = self.session
+        if session is None:
+            return
+        head = {"v": 1, "camera": camera, "timestamp": iso_utc(snapshot.timestamp), "frame": snapshot.frame}
+        docs = [(f"zones/{z.zone}/count", z.to_json()) for z in snapshot.zones]
+        docs += [(f"lines/{line.line}", line.to_json()) for line in snapshot.lines]
+        for kind, doc in docs:
+            try:
+                session.put(
+                    self._key(camera, kind), _json({**head, **doc}), encoding=zenoh.Encoding.APPLICATION_JSON
+                )
+            except Exception as err:
+                self._counters["put_errors"] += 1
+                log.debug("zenoh put on %s failed: %s", self._key(camera, kind), err)
 
     def _schedule_republish(self) -> None:
         now = time.monotonic()

@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import json
 import logging
-import random
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
+from typing import Self
 
 import zenoh
 
+from clients.backoff import Backoff
 from service.config.model import ZENOH_LOOPBACK_LISTEN, ZenohConfig
 from service.types import ZenohLink
 
@@ -70,15 +71,28 @@ def session_config(cfg: ZenohConfig, *, connect_timeout_ms: int = CONNECT_TIMEOU
     return conf
 
 
-def backoff_delays(
-    initial_s: float, max_s: float, *, jitter: float = 0.2, rng: random.Random | None = None
-) -> Iterator[float]:
-    """Yield ``initial_s, 2*initial_s, ...`` capped at ``max_s``, each scaled by ``1 +- jitter``."""
-    rand = rng or random.Random()
-    delay = initial_s
-    while True:
-        yield delay * (1.0 + rand.uniform(-jitter, jitter))
-        delay = min(max_s, delay * 2.0)
+class KeptSession:
+    """An owner of a :class:`SessionKeeper` (the publisher, the aggregator): ``with`` starts and
+    closes it, and :attr:`connected` is its keeper's."""
+
+    _keeper: SessionKeeper
+
+    def start(self) -> Self:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    @property
+    def connected(self) -> bool:
+        """True once the session is open and has at least one router or peer."""
+        return self._keeper.connected
 
 
 class SessionKeeper:
@@ -134,7 +148,7 @@ class SessionKeeper:
         self._thread.start()
 
     def _run(self) -> None:
-        delays = backoff_delays(*self._retry)
+        delays = Backoff(*self._retry, jitter=0.2)
         failures = 0
         while not self._stop.is_set():
             session = self._try_open()
@@ -234,6 +248,11 @@ class SessionKeeper:
         self.last_error = None
         self.opened.set()
         return session
+
+    @property
+    def connected(self) -> bool:
+        """True once the session is open and has at least one router or peer."""
+        return self.opened.is_set() and bool(self.neighbours)
 
     def close(self, timeout: float = 2.0) -> None:
         """Stop retrying and close the session; returns within about ``timeout`` seconds."""

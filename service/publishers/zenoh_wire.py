@@ -1,16 +1,7 @@
 """What the Zenoh side puts on the wire, apart from the JSON documents in ``service.types``.
 
-Video attachment (``{prefix}/{camera}/video``): 26 bytes, little-endian, ``struct`` format
-``"<BBqQd"``::
-
-    offset  size  field
-    0       1     version      (1)
-    1       1     flags        bit 0: keyframe (SPS and PPS precede the slices); other bits 0
-    2       8     pts          int64, units of VideoFormat.time_base (1/90000 s)
-    10      8     sequence     uint64, the encoder's access-unit counter (a gap means a drop)
-    18      8     timestamp    float64, wall-clock encode time, seconds since the epoch (UTC)
-
-A reader must check ``version`` and ignore trailing bytes (a later version may append fields).
+The video attachment (``{prefix}/{camera}/video``) is defined once, in :mod:`clients.wire`: the
+daemon writes it with that module and the client reads it with the same one.
 
 History query (``{prefix}/{camera}/history?since=..;until=..;step=..;limit=..``): times are epoch
 seconds or ISO 8601 (no offset means UTC); ``until`` defaults to now, ``since`` to ``until`` - 1 h,
@@ -23,49 +14,15 @@ parameter gets ``reply_err`` with ``{"v", "error", "detail"}``.
 from __future__ import annotations
 
 import math
-import struct
 import time
 from dataclasses import dataclass
 
 from service import types
-from service.types import SCHEMA_VERSION, CameraId, HistoryPoint, VideoSample, iso_utc
-
-VIDEO_ATTACHMENT = struct.Struct("<BBqQd")
-VIDEO_ATTACHMENT_VERSION = 1
-FLAG_KEYFRAME = 0x01
+from service.types import SCHEMA_VERSION, CameraId, HistoryPoint, iso_utc
 
 HISTORY_DEFAULT_WINDOW_S = 3600.0
 HISTORY_DEFAULT_LIMIT = 1000
 HISTORY_MAX_LIMIT = 10_000
-
-
-@dataclass(frozen=True, slots=True)
-class VideoAttachment:
-    """The decoded attachment of one video sample."""
-
-    pts: int
-    keyframe: bool
-    sequence: int
-    timestamp: float
-    version: int = VIDEO_ATTACHMENT_VERSION
-
-
-def encode_video_attachment(sample: VideoSample) -> bytes:
-    """``VideoSample`` -> the 26-byte attachment described in the module docstring."""
-    flags = FLAG_KEYFRAME if sample.keyframe else 0
-    return VIDEO_ATTACHMENT.pack(
-        VIDEO_ATTACHMENT_VERSION, flags, sample.pts, sample.sequence & 0xFFFF_FFFF_FFFF_FFFF, sample.timestamp
-    )
-
-
-def decode_video_attachment(data: bytes) -> VideoAttachment:
-    """The inverse of :func:`encode_video_attachment`; ``ValueError`` if too short or a newer major."""
-    if len(data) < VIDEO_ATTACHMENT.size:
-        raise ValueError(f"video attachment has {len(data)} bytes, expected {VIDEO_ATTACHMENT.size}")
-    version, flags, pts, sequence, timestamp = VIDEO_ATTACHMENT.unpack_from(data)
-    if version != VIDEO_ATTACHMENT_VERSION:
-        raise ValueError(f"video attachment version {version} is not supported")
-    return VideoAttachment(pts, bool(flags & FLAG_KEYFRAME), sequence, timestamp, version)
 
 
 class BadQuery(ValueError):

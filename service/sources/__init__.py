@@ -1,10 +1,9 @@
 """Camera sources: PyAV readers (RTSP/RTSPS, HTTP MJPEG/HLS, files, V4L2) and image sequences.
 
 One ``SourceReader`` thread per camera decodes frames and puts only the latest into a ``LatestFrame``
-mailbox; it reconnects with ``Backoff`` and publishes the camera's state on the hub.
+mailbox; it reconnects with ``clients.backoff.Backoff`` and publishes the camera's state on the hub.
 """
 
-from service.sources.backoff import Backoff
 from service.sources.frame import Frame, LatestFrame
 from service.sources.kinds import SourceKind, source_kind
 from service.sources.reader import SourceReader
@@ -12,7 +11,6 @@ from service.sources.redact import redact_url
 from service.sources.watchdog import StallWatchdog
 
 __all__ = [
-    "Backoff",
     "Frame",
     "LatestFrame",
     "SourceKind",

@@ -7,16 +7,17 @@ import threading
 import time
 from collections.abc import Callable
 
+from clients.backoff import Backoff
 from service.config.model import CameraConfig
 from service.errors import SourceError
 from service.hub import CameraHub
-from service.sources.backoff import Backoff
 from service.sources.frame import Frame, LatestFrame
 from service.sources.kinds import SourceKind, is_hls, is_live, source_kind
 from service.sources.priority import FRAME_PATH_NICE, lower_current_thread
 from service.sources.redact import redact_text, redact_url, url_secrets
 from service.sources.streams import FrameStream, StallError, open_stream
 from service.types import CameraState, CameraStatus
+from service.worker import Worker
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +42,7 @@ def state_message(camera: str, state: CameraState, detail: str = "") -> str:
     return f"camera {camera}: {state.value}" + (f" ({detail})" if detail else "")
 
 
-class SourceReader:
+class SourceReader(Worker):
     """Reads one camera in its own thread and puts each frame into ``mailbox`` (latest only).
 
     States go to ``cam.status`` when they change: ``starting`` -> ``streaming``; no frame for
@@ -79,8 +80,7 @@ class SourceReader:
         self.backoff_reset_after_s = backoff_reset_after_s
         self._secrets = url_secrets(camera.source)
         self.display_source = redact_url(camera.source)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"source-{camera.id}", daemon=True)
+        super().__init__(f"source-{camera.id}")
         self._index = 0
         self._delivered = False
         self._state_lock = threading.Lock()
@@ -91,16 +91,6 @@ class SourceReader:
         """Every reconnect delay waited, in seconds (the last 100)."""
 
     # -- life cycle ---------------------------------------------------------------------------
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-
-    def join(self, timeout: float | None = None) -> bool:
-        self._thread.join(timeout)
-        return not self._thread.is_alive()
-
     @property
     def alive(self) -> bool:
         return self._thread.is_alive()

@@ -154,6 +154,7 @@ class AvStream:
                 ww, hh = work_dims(width, height, self.work_side)
                 image = frame.to_ndarray(format="bgr24", width=ww, height=hh)
                 yield image, (width, height), frame.time
+                last_good = time.monotonic()  # the consumer's time with the frame is not a stall
             if time.monotonic() - last_good > stall:
                 raise StallError(f"no decodable frame for {stall:g} s")
 

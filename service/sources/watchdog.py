@@ -2,29 +2,19 @@
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Sequence
 
 from service.sources.reader import SourceReader
+from service.worker import Worker
 
 
-class StallWatchdog:
+class StallWatchdog(Worker):
     """Calls ``reader.check_stall()`` for every reader every ``interval_s`` seconds."""
 
     def __init__(self, readers: Sequence[SourceReader], interval_s: float = 0.5) -> None:
         self.readers = list(readers)
         self.interval_s = interval_s
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="stall-watchdog", daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-
-    def join(self, timeout: float | None = None) -> None:
-        self._thread.join(timeout)
+        super().__init__("stall-watchdog")
 
     def _run(self) -> None:
         while not self._stop.wait(self.interval_s):

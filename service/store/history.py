@@ -61,6 +61,14 @@ CREATE TABLE IF NOT EXISTS counts (
     smoothed REAL NOT NULL,
     PRIMARY KEY (camera, ts)
 ) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS line_totals (
+    camera TEXT NOT NULL,
+    line TEXT NOT NULL,
+    total_in INTEGER NOT NULL,
+    total_out INTEGER NOT NULL,
+    ts REAL NOT NULL,
+    PRIMARY KEY (camera, line)
+) WITHOUT ROWID;
 """
 
 
@@ -93,6 +101,8 @@ class HistoryStore:
         self._read_lock = threading.Lock()
         self._lock = threading.Lock()
         self._pending: dict[tuple[CameraId, int], tuple[int, float]] = {}
+        self._pending_lines: dict[tuple[CameraId, str], tuple[int, int, float]] = {}
+        """Each counting line's latest in/out totals (one row per camera and line, replaced)."""
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="history-writer", daemon=True)
         self._last_retention = 0.0
@@ -226,6 +236,12 @@ class HistoryStore:
         key = (snapshot.camera, int(snapshot.timestamp))
         with self._lock:
             self._pending[key] = (snapshot.count, snapshot.smoothed)
+            for line in snapshot.lines:
+                self._pending_lines[(snapshot.camera, line.line)] = (
+                    line.total_in,
+                    line.total_out,
+                    snapshot.timestamp,
+                )
             if len(self._pending) > self.max_pending:
                 del self._pending[next(iter(self._pending))]
                 self.dropped += 1
@@ -242,7 +258,8 @@ class HistoryStore:
             return False
         with self._lock:
             batch, self._pending = self._pending, {}
-        if not batch:
+            lines, self._pending_lines = self._pending_lines, {}
+        if not batch and not lines:
             return True
         try:
             with self._transaction(writer) as cur:
@@ -250,10 +267,16 @@ class HistoryStore:
                     "INSERT OR REPLACE INTO counts (camera, ts, count, smoothed) VALUES (?, ?, ?, ?)",
                     [(cam, ts, c, s) for (cam, ts), (c, s) in batch.items()],
                 )
+                cur.executemany(
+                    "INSERT OR REPLACE INTO line_totals (camera, line, total_in, total_out, ts) VALUES (?, ?, ?, ?, ?)",
+                    [(cam, line, i, o, ts) for (cam, line), (i, o, ts) in lines.items()],
+                )
         except sqlite3.Error as err:
             with self._lock:  # put the batch back under anything newer
                 batch.update(self._pending)
                 self._pending = batch
+                lines.update(self._pending_lines)
+                self._pending_lines = lines
                 while len(self._pending) > self.max_pending:
                     del self._pending[next(iter(self._pending))]
                     self.dropped += 1
@@ -415,6 +438,20 @@ class HistoryStore:
             )
             for r in rows
         ]
+
+    def line_totals(self) -> dict[CameraId, dict[str, tuple[int, int]]]:
+        """The stored in/out totals of every counting line: ``{camera: {line: (in, out)}}`` (as of the
+        last flush: the daemon starts its lines from these, so totals survive a restart)."""
+        with self._read_lock:
+            rows = (
+                self._require_reader()
+                .execute("SELECT camera, line, total_in, total_out FROM line_totals")
+                .fetchall()
+            )
+        out: dict[CameraId, dict[str, tuple[int, int]]] = {}
+        for camera, line, total_in, total_out in rows:
+            out.setdefault(camera, {})[line] = (int(total_in), int(total_out))
+        return out
 
     def row_count(self) -> int:
         with self._read_lock:

@@ -9,7 +9,8 @@ from typing import Any
 
 import av
 import pytest
-from clients_support import free_port, run_watch, wait_until
+from children import free_port
+from clients_support import run_watch, wait_until
 
 from clients.client import ClientError, CountEvent, OccupancyClient, StatusEvent
 

@@ -13,9 +13,10 @@ import av
 import numpy as np
 import pytest
 
-from clients.record import AnnexBRecorder, Fmp4Recorder, split_annexb
+from clients.record import AnnexBRecorder, Fmp4Recorder
 from clients.results import CountEvent, StatusEvent, VideoSample
 from clients.terminal import Board, JsonView, LineView, TtyView, format_row
+from clients.wire import split_annexb
 from service.cli import main
 
 

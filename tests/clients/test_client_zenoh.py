@@ -18,7 +18,8 @@ from typing import Any
 import av
 import pytest
 import zenoh
-from clients_support import Daemons, free_port, run_watch, wait_until
+from children import free_port
+from clients_support import Daemons, run_watch, wait_until
 
 from clients.client import ClientError, CountEvent, ZenohOccupancyClient
 

@@ -11,7 +11,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from clients_support import PHONE, TABLET, WALL, free_port
+from children import free_port
+from clients_support import PHONE, TABLET, WALL
 
 VIEWPORTS: dict[str, dict[str, Any]] = {"phone": PHONE, "tablet": TABLET}
 

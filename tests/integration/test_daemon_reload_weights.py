@@ -12,7 +12,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
 
 import daemon_media as dm
-from daemon_fixtures import wait_until
+from polling import wait_until
 
 import models
 from service.app import Daemon

@@ -14,6 +14,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
 
 import daemon_media as dm
+from polling import wait_until
 from rtsp_camera import RtspCamera
 
 from service.config.model import CameraConfig
@@ -59,7 +60,7 @@ class Watched:
 
     def frames_after(self, n: int, timeout: float) -> bool:
         target = self.cam.counters.frames_in + n
-        return dm_wait(lambda: self.cam.counters.frames_in >= target, timeout)
+        return wait_until(lambda: self.cam.counters.frames_in >= target, timeout)
 
     def __enter__(self) -> Watched:
         self.reader.start()
@@ -70,15 +71,6 @@ class Watched:
         self.watchdog.stop()
         self.reader.stop()
         assert self.reader.join(12.0), "reader thread did not stop"
-
-
-def dm_wait(predicate, timeout: float) -> bool:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return bool(predicate())
 
 
 def test_camera_absent_at_start_then_appears(tmp_path: Path) -> None:

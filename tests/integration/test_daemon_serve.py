@@ -17,6 +17,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
 
 import daemon_media as dm
+from polling import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 SECRET = "Hx7-very-secret"
@@ -24,11 +25,7 @@ SECRET = "Hx7-very-secret"
 
 @pytest.fixture(scope="module")
 def media(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    root = tmp_path_factory.mktemp("serve")
-    return {
-        "clip": dm.make_clip(root / "clip.mp4", frames=30),
-        "weights": dm.make_constant_weights(root / "constant.pt"),
-    }
+    return dm.clip_and_weights(tmp_path_factory.mktemp("serve"), frames=30)
 
 
 class Served:
@@ -150,7 +147,7 @@ def test_sigkill_loses_no_acknowledged_row(media: dict[str, Path], tmp_path: Pat
         served.wait_serving()
         served.wait_count("lobby")
         db = data / "history.sqlite3"
-        assert dm_wait(lambda: len(rows(db)) >= 3, 15)
+        assert wait_until(lambda: len(rows(db)) >= 3, 15)
         seen = rows(db)  # committed: any reader sees them
         served.proc.kill()
         served.proc.wait(10)
@@ -161,15 +158,6 @@ def test_sigkill_loses_no_acknowledged_row(media: dict[str, Path], tmp_path: Pat
     conn.close()
     after = rows(db)
     assert set(seen) <= set(after)
-
-
-def dm_wait(predicate, timeout: float) -> bool:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.1)
-    return bool(predicate())
 
 
 def test_bad_config_exits_2_with_the_place(tmp_path: Path) -> None:
@@ -187,14 +175,12 @@ def test_bad_config_exits_2_with_the_place(tmp_path: Path) -> None:
     assert len(lines) == 1 and f"{bad}:4:21: cameras[0].rtsp_transport:" in lines[0]
 
 
-def test_absent_camera_reconnects_others_run_and_no_credentials_leak(
-    media: dict[str, Path], tmp_path: Path
-) -> None:
-    dead = f"rtsp://admin:{SECRET}@127.0.0.1:{dm.free_port()}/stream"
-    served = Served(
+def serve_clip_and(media: dict[str, Path], tmp_path: Path, second: str) -> Served:
+    """``occupancy serve`` on the looped clip (cam0) and ``second`` (cam1), HTTP on a free port."""
+    return Served(
         [
             "--source", str(media["clip"]),
-            "--source", dead,
+            "--source", second,
             "--loop",
             "--http", "127.0.0.1:0",
             "--data-dir", str(tmp_path / "data"),
@@ -202,6 +188,13 @@ def test_absent_camera_reconnects_others_run_and_no_credentials_leak(
         ],
         tmp_path,
     )  # fmt: skip
+
+
+def test_absent_camera_reconnects_others_run_and_no_credentials_leak(
+    media: dict[str, Path], tmp_path: Path
+) -> None:
+    dead = f"rtsp://admin:{SECRET}@127.0.0.1:{dm.free_port()}/stream"
+    served = serve_clip_and(media, tmp_path, dead)
     try:
         served.wait_serving()
         assert served.wait_count("cam0")["count"] == 16
@@ -257,7 +250,9 @@ def test_demo_serves_its_clip_and_the_dashboard_and_stops_on_sigterm(
         url, viewer = links.get("dashboard", ""), links.get("live view", "")
         assert url.startswith("http://127.0.0.1:"), links
         assert viewer == url + "view/demo", links  # the demo's camera is "demo", not "cam0"
-        assert dm_wait(lambda: httpx.get(url + "api/v1/cameras/demo/count", timeout=5).status_code == 200, 30)
+        assert wait_until(
+            lambda: httpx.get(url + "api/v1/cameras/demo/count", timeout=5).status_code == 200, 30
+        )
         page = httpx.get(url, timeout=5)
         assert page.status_code == 200 and "text/html" in page.headers["content-type"]  # the dashboard
         view = httpx.get(viewer, timeout=5)
@@ -306,17 +301,7 @@ def test_sigterm_while_a_camera_hangs_in_open_still_exits_0_within_5s(
         silent.bind(("127.0.0.1", 0))
         silent.listen(4)
         port = silent.getsockname()[1]
-        served = Served(
-            [
-                "--source", str(media["clip"]),
-                "--source", f"rtsp://127.0.0.1:{port}/never",
-                "--loop",
-                "--http", "127.0.0.1:0",
-                "--data-dir", str(tmp_path / "data"),
-                "--weights", str(media["weights"]),
-            ],
-            tmp_path,
-        )  # fmt: skip
+        served = serve_clip_and(media, tmp_path, f"rtsp://127.0.0.1:{port}/never")
         try:
             served.wait_serving()
             served.wait_count("cam0")

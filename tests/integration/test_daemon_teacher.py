@@ -13,7 +13,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "models" / "teacher"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
 
-from daemon_fixtures import wait_until
+from polling import wait_until
 from teacher_support import person_in_fisheye
 
 from service.app import Daemon, load_configured_detector

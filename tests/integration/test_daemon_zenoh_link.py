@@ -7,7 +7,7 @@ import logging
 import socket
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -15,10 +15,10 @@ import httpx
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "service" / "publishers"))
 
 import daemon_media as dm
-from zenoh_support import RouterProcess, free_port
+from children import RouterProcess, free_port
+from polling import wait_until
 
 from service.app import Daemon
 from service.config.model import CameraConfig, DaemonConfig
@@ -29,22 +29,9 @@ pytestmark = pytest.mark.timeout(180)
 KEEPER_LOG = "service.publishers.zenoh_session"
 
 
-def wait(predicate: Callable[[], bool], timeout: float, interval: float = 0.2) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(interval)
-    return bool(predicate())
-
-
 @pytest.fixture(scope="module")
 def media(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    root = tmp_path_factory.mktemp("zenoh-link")
-    return {
-        "clip": dm.make_clip(root / "clip.mp4", frames=15),
-        "weights": dm.make_constant_weights(root / "constant.pt"),
-    }
+    return dm.clip_and_weights(tmp_path_factory.mktemp("zenoh-link"), frames=15)
 
 
 @pytest.fixture
@@ -94,13 +81,13 @@ def test_router_killed_degrades_health_once_logged_then_back(
     router.start()
     with Daemon(make_config(media, tmp_path, router.endpoint)) as daemon:
         api = Api(daemon.http_port)
-        assert wait(lambda: api.gauge("occupancy_zenoh_link_up") == 1.0, 30)
+        assert wait_until(lambda: api.gauge("occupancy_zenoh_link_up") == 1.0, 30)
         assert "zenoh" not in api.degraded()
         assert api.gauge('occupancy_zenoh_neighbours{kind="router"}') == 1.0
         assert "zenoh up" in daemon.status_line()
 
         router.kill()  # SIGKILL: no goodbye on the link
-        assert wait(lambda: "zenoh" in api.degraded(), 30), api.degraded()
+        assert wait_until(lambda: "zenoh" in api.degraded(), 30), api.degraded()
         reason = api.degraded()["zenoh"]
         assert "no router or peer" in reason and router.endpoint in reason
         assert api.gauge("occupancy_zenoh_link_up") == 0.0
@@ -110,7 +97,7 @@ def test_router_killed_degrades_health_once_logged_then_back(
         assert len(lines(caplog, "zenoh link lost")) == 1, caplog.text
 
         router.start()
-        assert wait(lambda: "zenoh" not in api.degraded(), 30), api.degraded()
+        assert wait_until(lambda: "zenoh" not in api.degraded(), 30), api.degraded()
         assert api.gauge("occupancy_zenoh_link_up") == 1.0
         assert len(lines(caplog, "zenoh link lost")) == 1
         assert len(lines(caplog, "zenoh link up")) == 2  # at start, and back
@@ -122,15 +109,15 @@ def test_no_router_at_start_is_degraded_with_one_warning_until_it_comes(
     caplog.set_level(logging.DEBUG, logger=KEEPER_LOG)
     with Daemon(make_config(media, tmp_path, router.endpoint)) as daemon:
         api = Api(daemon.http_port)
-        assert wait(lambda: "zenoh" in api.degraded(), 30)
+        assert wait_until(lambda: "zenoh" in api.degraded(), 30)
         assert "session not open" in api.degraded()["zenoh"]
         assert daemon.zenoh is not None
-        assert wait(lambda: daemon.zenoh.stats()["session_open_failures"] >= 3, 60)
+        assert wait_until(lambda: daemon.zenoh.stats()["session_open_failures"] >= 3, 60)
         warnings = [r for r in caplog.records if r.name == KEEPER_LOG and r.levelno >= logging.WARNING]
         assert len(warnings) == 1 and "not open" in warnings[0].getMessage(), caplog.text
         assert api.gauge("occupancy_zenoh_link_up") == 0.0
         router.start()
-        assert wait(lambda: "zenoh" not in api.degraded(), 60), api.degraded()
+        assert wait_until(lambda: "zenoh" not in api.degraded(), 60), api.degraded()
         assert api.gauge("occupancy_zenoh_link_up") == 1.0
         assert len(lines(caplog, "zenoh link up")) == 1
 

@@ -8,13 +8,8 @@ total the aggregator publishes can be checked exactly). Kills are SIGKILL.
 from __future__ import annotations
 
 import json
-import os
 import re
-import signal
-import socket
-import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -25,21 +20,13 @@ import httpx
 import pytest
 import zenoh
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
+
+from children import ROUTER_SCRIPT, Child, free_port
+
 REPO = Path(__file__).resolve().parents[2]
 STALE_AFTER_S = 1.5
 pytestmark = [pytest.mark.timeout(120)]
-
-ROUTER = """
-import json, sys, zenoh
-conf = zenoh.Config()
-conf.insert_json5("mode", '"router"')
-conf.insert_json5("listen/endpoints", json.dumps([sys.argv[1]]))
-conf.insert_json5("scouting/multicast/enabled", "false")
-session = zenoh.open(conf)
-print("up", flush=True)
-sys.stdin.read()
-session.close()
-"""
 
 PUBLISHER = """
 import sys, time
@@ -62,59 +49,6 @@ while True:  # 10 detection passes per second; count = (frame * k) % 7
 
 def expected(cam: str, frame: int) -> int:
     return (frame * {"a": 1, "b": 3}[cam]) % 7
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-class Child:
-    """A Python child process that prints one line once ready; ``kill()`` is SIGKILL."""
-
-    def __init__(self, args: list[str]) -> None:
-        self.args = args
-        self.proc: subprocess.Popen[str] | None = None
-        self.first_line = ""
-        self.stderr = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 - lives as long as the child; read on failure
-
-    def stderr_tail(self, lines: int = 15) -> str:
-        self.stderr.seek(0)
-        return "".join(self.stderr.readlines()[-lines:])
-
-    def start(self, timeout: float = 15.0) -> Child:
-        deadline = time.monotonic() + timeout
-        while True:
-            self.proc = subprocess.Popen(
-                self.args,
-                cwd=REPO,
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-                stderr=self.stderr,
-                text=True,
-            )
-            assert self.proc.stdout is not None
-            self.first_line = self.proc.stdout.readline()
-            if self.first_line:
-                return self
-            self.proc.wait()  # e.g. a router whose port is not free again yet
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"{self.args} did not start")
-            time.sleep(0.2)
-
-    def kill(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            os.kill(self.proc.pid, signal.SIGKILL)
-            self.proc.wait(5)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.kill()
 
 
 class Totals:
@@ -164,7 +98,7 @@ def check_exact(doc: dict[str, Any]) -> None:
 @pytest.fixture
 def mesh(tmp_path: Path) -> Iterator[dict[str, Any]]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = Child([sys.executable, "-c", ROUTER, endpoint]).start()
+    router = Child([sys.executable, "-c", ROUTER_SCRIPT, endpoint]).start()
     pubs = {
         cam: Child([sys.executable, "-c", PUBLISHER, endpoint, cam, str(k)]).start()
         for cam, k in (("a", 1), ("b", 3))

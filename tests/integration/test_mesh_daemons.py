@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 import zenoh
-from test_mesh_aggregate import ROUTER, Child, Totals, free_port
+from test_mesh_aggregate import ROUTER_SCRIPT, Child, Totals, free_port
 
 from service.aggregate.config import AggregateConfig
 from service.aggregate.service import Aggregator
@@ -46,7 +46,7 @@ def test_two_daemons_through_a_router(tmp_path: Path) -> None:
     weights = dm.make_tiny_weights(tmp_path / "tiny.pt")
     clip = dm.make_clip(tmp_path / "clip.mp4", frames=30, width=320, height=320, fps=15)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = Child([sys.executable, "-c", ROUTER, endpoint]).start()
+    router = Child([sys.executable, "-c", ROUTER_SCRIPT, endpoint]).start()
     daemons = {
         cam: Child(
             [

@@ -83,21 +83,29 @@ def test_float32_matches_the_reference(crowd: tuple[torch.Tensor, torch.Tensor],
         assert ((iou - threshold).abs() < 1e-4).any()
 
 
-def test_a_crowded_frame_matches_the_reference() -> None:
-    g = torch.Generator().manual_seed(7)
-    people = torch.cat(
+def crowd(
+    *, seed: int, people: int, extent: float, repeat: int, jitter: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``people`` random people in ``extent`` px, each detected ``repeat`` times with centres and
+    angles jittered by ``jitter`` (px, degrees); random scores. float64."""
+    g = torch.Generator().manual_seed(seed)
+    persons = torch.cat(
         [
-            torch.rand(25, 2, generator=g) * 800,
-            40 + torch.rand(25, 1, generator=g) * 30,
-            90 + torch.rand(25, 1, generator=g) * 60,
-            torch.rand(25, 1, generator=g) * 180,
+            torch.rand(people, 2, generator=g) * extent,
+            40 + torch.rand(people, 1, generator=g) * 30,
+            90 + torch.rand(people, 1, generator=g) * 60,
+            torch.rand(people, 1, generator=g) * 180,
         ],
         dim=1,
     ).double()
-    boxes = people.repeat_interleave(12, dim=0)
-    boxes[:, :2] += torch.randn(boxes.shape[0], 2, generator=g, dtype=F64) * 8
-    boxes[:, 4] += torch.randn(boxes.shape[0], generator=g, dtype=F64) * 8
-    scores = torch.rand(boxes.shape[0], generator=g, dtype=F64)
+    boxes = persons.repeat_interleave(repeat, dim=0)
+    boxes[:, :2] += torch.randn(boxes.shape[0], 2, generator=g, dtype=F64) * jitter
+    boxes[:, 4] += torch.randn(boxes.shape[0], generator=g, dtype=F64) * jitter
+    return boxes, torch.rand(boxes.shape[0], generator=g, dtype=F64)
+
+
+def test_a_crowded_frame_matches_the_reference() -> None:
+    boxes, scores = crowd(seed=7, people=25, extent=800, repeat=12, jitter=8)
     for threshold in (0.3, 0.45, 0.7):
         assert onms(boxes, scores, threshold).tolist() == reference_onms(boxes, scores, threshold)
 
@@ -197,20 +205,7 @@ def test_a_large_crowd_matches_the_torch_kernel() -> None:
     # Enough boxes for several rank blocks (the numpy kernel's first block is N / 5).
     import models.nms as onms_module
 
-    g = torch.Generator().manual_seed(3)
-    people = torch.cat(
-        [
-            torch.rand(60, 2, generator=g) * 1500,
-            40 + torch.rand(60, 1, generator=g) * 30,
-            90 + torch.rand(60, 1, generator=g) * 60,
-            torch.rand(60, 1, generator=g) * 180,
-        ],
-        dim=1,
-    ).double()
-    boxes = people.repeat_interleave(20, dim=0)
-    boxes[:, :2] += torch.randn(boxes.shape[0], 2, generator=g, dtype=F64) * 10
-    boxes[:, 4] += torch.randn(boxes.shape[0], generator=g, dtype=F64) * 10
-    scores = torch.rand(boxes.shape[0], generator=g, dtype=F64)
+    boxes, scores = crowd(seed=3, people=60, extent=1500, repeat=20, jitter=10)
     order = torch.sort(scores, descending=True, stable=True).indices
     for threshold in (0.3, 0.45, 0.7):
         kept = onms(boxes, scores, threshold).tolist()

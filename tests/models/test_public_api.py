@@ -21,7 +21,7 @@ import models
 report = {{}}
 for name in models.__all__:
     value = getattr(models, name)
-    home = importlib.import_module(models._EXPORTS[name])
+    home = importlib.import_module(models._exports()[name])
     report[name] = {{
         "module": isinstance(value, types.ModuleType),
         "kind": "class" if inspect.isclass(value) else "function" if callable(value) else type(value).__name__,
@@ -33,10 +33,10 @@ print(json.dumps(report))
 ORDERS = {
     "from models import onms, rotated_iou": "from models import onms, rotated_iou",
     "every implementation module first": (
-        "import models\nfor m in sorted(set(models._EXPORTS.values())): importlib.import_module(m)"
+        "import models\nfor m in sorted(set(models._exports().values())): importlib.import_module(m)"
     ),
     "every implementation module first, reversed": (
-        "import models\nfor m in sorted(set(models._EXPORTS.values()), reverse=True): "
+        "import models\nfor m in sorted(set(models._exports().values()), reverse=True): "
         "importlib.import_module(m)"
     ),
     "the names first, then their modules": (

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import daemon_media as dm
 import pytest
+from polling import wait_until
 
 from service.hub import CameraHub
 from service.types import CameraInfo, CameraState, CameraStatus
@@ -21,10 +22,25 @@ def tiny_weights(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def tiny_detector(tiny_weights: Path):  # type: ignore[no-untyped-def]
+def constant_weights(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A real weights file whose detector finds the same 4x4 grid of boxes in every frame."""
+    return dm.make_constant_weights(tmp_path_factory.mktemp("weights") / "constant.pt")
+
+
+def load_detector(weights: Path):  # type: ignore[no-untyped-def]
     import models
 
-    return models.load_detector(tiny_weights)
+    return models.load_detector(weights)
+
+
+@pytest.fixture(scope="session")
+def tiny_detector(tiny_weights: Path):  # type: ignore[no-untyped-def]
+    return load_detector(tiny_weights)
+
+
+@pytest.fixture(scope="session")
+def constant_detector(constant_weights: Path):  # type: ignore[no-untyped-def]
+    return load_detector(constant_weights)
 
 
 @pytest.fixture(scope="session")
@@ -73,15 +89,6 @@ def make_cam() -> Callable[[str], tuple[CameraHub, StateLog]]:
     return make
 
 
-def wait_until(predicate: Callable[[], bool], timeout: float, interval: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(interval)
-    return predicate()
-
-
 @pytest.fixture
 def wait() -> Callable[..., bool]:
     return wait_until
@@ -98,16 +105,3 @@ __all__ = [
     "wait",
     "wait_until",
 ]
-
-
-@pytest.fixture(scope="session")
-def constant_weights(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A real weights file whose detector finds the same 4x4 grid of boxes in every frame."""
-    return dm.make_constant_weights(tmp_path_factory.mktemp("weights") / "constant.pt")
-
-
-@pytest.fixture(scope="session")
-def constant_detector(constant_weights: Path):  # type: ignore[no-untyped-def]
-    import models
-
-    return models.load_detector(constant_weights)

@@ -5,13 +5,13 @@ Import from a test folder's conftest after putting ``tests/support`` on ``sys.pa
 
 from __future__ import annotations
 
-import socket
 from fractions import Fraction
 from pathlib import Path
 
 import av
 import cv2
 import numpy as np
+from children import free_port  # noqa: F401 (dm.free_port)
 
 
 def moving_frame(i: int, width: int, height: int) -> np.ndarray:
@@ -63,12 +63,6 @@ def make_tiny_weights(path: Path, *, input_size: int = 128, conf_threshold: floa
     return path
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def make_constant_weights(path: Path, *, input_size: int = 128, level: int = 2) -> Path:
     """``sarm-tiny`` whose heads ignore the image: one confident box per cell of ``level`` (anchor 0).
 
@@ -93,3 +87,12 @@ def make_constant_weights(path: Path, *, input_size: int = 128, level: int = 2) 
                 bias[0, 5] = 6.0
     save_weights(path, model, WeightsMeta.for_model(model, conf_threshold=0.5))
     return path
+
+
+def clip_and_weights(root: Path, *, frames: int) -> dict[str, Path]:
+    """``{"clip": a moving-pattern MP4 of ``frames`` frames, "weights": constant-detector weights}``
+    in ``root``."""
+    return {
+        "clip": make_clip(root / "clip.mp4", frames=frames),
+        "weights": make_constant_weights(root / "constant.pt"),
+    }

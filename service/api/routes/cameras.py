@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any, TypeVar
+
 from fastapi import APIRouter
 from fastapi.responses import Response
 
@@ -52,6 +55,16 @@ def summary(cam: CameraHub) -> CameraSummary:
     )
 
 
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def camera_get(path: str, operation_id: str, model: Any) -> Callable[[F], F]:
+    """``GET path`` answering ``model``, with the 401/404/422 error answers (one camera's routes)."""
+    return router.get(
+        path, operation_id=operation_id, response_model=model, responses=error_responses(401, 404, 422)
+    )
+
+
 @router.get(
     "", operation_id="list_cameras", response_model=list[CameraSummary], responses=error_responses(401)
 )
@@ -60,23 +73,13 @@ async def list_cameras(ctx: Context) -> list[CameraSummary]:
     return [summary(cam) for cam in ctx.hub.cameras()]
 
 
-@router.get(
-    "/{camera_id}",
-    operation_id="get_camera",
-    response_model=CameraSummary,
-    responses=error_responses(401, 404, 422),
-)
+@camera_get("/{camera_id}", "get_camera", CameraSummary)
 async def get_camera(cam: Camera) -> CameraSummary:
     """One camera with its state and latest count."""
     return summary(cam)
 
 
-@router.get(
-    "/{camera_id}/count",
-    operation_id="get_count",
-    response_model=CountDoc,
-    responses=error_responses(401, 404, 422),
-)
+@camera_get("/{camera_id}/count", "get_count", CountDoc)
 async def get_count(cam: Camera, ctx: Context) -> Response:
     """The latest count (fields null before the camera's first detection pass)."""
     return Response(count_body(ctx, cam), media_type="application/json")
@@ -106,12 +109,7 @@ def count_body(ctx: ApiContext, cam: CameraHub) -> bytes:
     return body
 
 
-@router.get(
-    "/{camera_id}/detections",
-    operation_id="get_detections",
-    response_model=DetectionsDoc,
-    responses=error_responses(401, 404, 422),
-)
+@camera_get("/{camera_id}/detections", "get_detections", DetectionsDoc)
 async def get_detections(cam: Camera) -> DetectionsDoc:
     """The latest boxes ``[cx, cy, w, h, degrees clockwise]`` (original pixels) and scores."""
     snap = cam.counts.latest
@@ -126,6 +124,7 @@ async def get_detections(cam: Camera) -> DetectionsDoc:
         frame=snap.frame,
         count=snap.count,
         detections=[
-            DetectionDoc(bbox=[round(v, 2) for v in d.box], score=round(d.score, 4)) for d in snap.detections
+            DetectionDoc(bbox=[round(v, 2) for v in d.box], score=round(d.score, 4), track_id=d.track_id)
+            for d in snap.detections
         ],
     )

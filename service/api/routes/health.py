@@ -48,5 +48,6 @@ async def get_health(request: Request, ctx: Context) -> Health | HealthSummary:
         status=status_value,
         degraded=degraded,
         cameras=cameras,
+        outputs=dict(ctx.hub.outputs),
         uptime_s=round(time.time() - ctx.started, 3),
     )

@@ -14,7 +14,7 @@ from service.api.context import ApiContext
 from service.api.deps import Camera, Context
 from service.api.errors import ApiError
 from service.api.mjpeg import MEDIA_TYPE, JpegCache, MjpegResponse, multipart_part
-from service.api.schemas import error_responses
+from service.api.schemas import media_responses
 
 router = APIRouter(prefix="/api/v1/cameras", tags=["media"])
 
@@ -29,10 +29,7 @@ def _no_frame() -> ApiError:
     "/{camera_id}/snapshot.jpg",
     operation_id="get_snapshot",
     response_class=Response,
-    responses={
-        **error_responses(401, 404, 422, 503),
-        200: {"content": {"image/jpeg": {}}, "description": "The latest annotated frame."},
-    },
+    responses=media_responses("image/jpeg", "The latest annotated frame.", 401, 404, 422, 503),
 )
 async def get_snapshot(cam: Camera, ctx: Context) -> Response:
     """The latest annotated frame as JPEG (encoded once per new frame, shared by all requests)."""
@@ -64,13 +61,9 @@ async def _parts(ctx: ApiContext, cache: JpegCache, fps: float, frames: int) -> 
     "/{camera_id}/stream.mjpeg",
     operation_id="get_mjpeg_stream",
     response_class=StreamingResponse,
-    responses={
-        **error_responses(401, 404, 422, 503),
-        200: {
-            "content": {MEDIA_TYPE: {}},
-            "description": "JPEG parts, one per new frame, at most `fps` per second.",
-        },
-    },
+    responses=media_responses(
+        MEDIA_TYPE, "JPEG parts, one per new frame, at most `fps` per second.", 401, 404, 422, 503
+    ),
 )
 async def get_mjpeg_stream(
     cam: Camera,

@@ -7,7 +7,7 @@ from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
 from service.api.deps import Context
-from service.api.schemas import error_responses
+from service.api.schemas import media_responses
 
 router = APIRouter(tags=["metrics"])
 
@@ -16,10 +16,7 @@ router = APIRouter(tags=["metrics"])
     "/metrics",
     operation_id="get_metrics",
     response_class=Response,
-    responses={
-        **error_responses(401),
-        200: {"content": {"text/plain": {}}, "description": "Prometheus text format."},
-    },
+    responses=media_responses("text/plain", "Prometheus text format.", 401),
 )
 async def get_metrics(ctx: Context) -> Response:
     """Per camera frame rate, detection rate, latency histogram, count, reconnects, drops, clients."""

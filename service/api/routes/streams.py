@@ -59,6 +59,17 @@ async def _admit(ws: WebSocket, camera_id: str) -> tuple[ApiContext, CameraHub] 
 _NOUN = {"video": "video", "events": "event"}
 
 
+async def _open(ws: WebSocket, camera_id: str, kind: str) -> tuple[ApiContext, CameraHub, Slot] | None:
+    """Admit the client (:func:`_admit`) and take its ``kind`` slot (:func:`_reserve`); ``None``
+    when it was refused (the socket is closed with the reason)."""
+    admitted = await _admit(ws, camera_id)
+    if admitted is None:
+        return None
+    ctx, cam = admitted
+    slot = await _reserve(ws, ctx, cam, kind)
+    return None if slot is None else (ctx, cam, slot)
+
+
 async def _reserve(ws: WebSocket, ctx: ApiContext, cam: CameraHub, kind: str) -> Slot | None:
     """Take a ``kind`` slot for ``cam``, then accept; over the cap: accept and close with 1013."""
     pool = ctx.slots[kind]
@@ -137,13 +148,10 @@ async def _pump(
 @router.websocket("/{camera_id}/events")
 async def events_socket(ws: WebSocket, camera_id: str, detections: bool = True) -> None:
     """JSON text messages: ``status`` and ``count`` (with ``detections`` unless ``?detections=false``)."""
-    admitted = await _admit(ws, camera_id)
-    if admitted is None:
+    opened = await _open(ws, camera_id, "events")
+    if opened is None:
         return
-    ctx, cam = admitted
-    slot = await _reserve(ws, ctx, cam, "events")
-    if slot is None:
-        return
+    ctx, cam, slot = opened
     with slot:
         client = EventsClient(detections)
         fan = ctx.events(cam)
@@ -157,13 +165,10 @@ async def events_socket(ws: WebSocket, camera_id: str, detections: bool = True) 
 @router.websocket("/{camera_id}/video")
 async def video_socket(ws: WebSocket, camera_id: str) -> None:
     """A text ``init`` message, the binary init segment, then one binary moof+mdat per frame."""
-    admitted = await _admit(ws, camera_id)
-    if admitted is None:
+    opened = await _open(ws, camera_id, "video")
+    if opened is None:
         return
-    ctx, cam = admitted
-    slot = await _reserve(ws, ctx, cam, "video")
-    if slot is None:
-        return
+    ctx, cam, slot = opened
     with slot:
         client = VideoClient(ctx.video_queue_items, ctx.video_queue_bytes)
         fan = ctx.video(cam)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from models.data.formats import DetectionRecord, load_dataset, write_detections
+from models.eval.evaluate import SUMMARY_KEYS
 from service.cli import main
 
 
@@ -38,21 +39,7 @@ def test_json_summary_is_the_last_line(
     argv = ["eval", "--gt", str(real_gt_path), "--dt", str(real_dt), "--json", "--per-image"]
     assert main([*argv, "--conf", "0.3"]) == 0
     doc = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    for key in (
-        "ap",
-        "ap50",
-        "ap75",
-        "precision",
-        "recall",
-        "f1",
-        "count_mae",
-        "count_rmse",
-        "count_exact",
-        "images",
-        "gt",
-        "dt",
-    ):
-        assert key in doc
+    assert set(SUMMARY_KEYS) <= set(doc)
     assert (doc["images"], doc["gt"], doc["dt"]) == (1, 89, 82)
     assert (doc["tp"], doc["fp"], doc["fn"]) == (80, 1, 9)
     assert doc["precision"] == pytest.approx(80 / 81) and doc["recall"] == pytest.approx(80 / 89)

@@ -124,7 +124,7 @@ def test_rooms_limits_the_room_styles(tmp_path: Path, capsys: pytest.CaptureFixt
 
 
 def test_the_cli_knows_the_renderers_room_styles() -> None:
+    from models.cli.synth import STYLES as CLI_STYLES
     from models.synth.room import STYLES
-    from service.cli.synth import STYLES as CLI_STYLES
 
     assert CLI_STYLES == STYLES

@@ -13,9 +13,10 @@ import torch
 from teacher_support import ASTRONAUT, ASTRONAUT_BOX, person_in_fisheye
 
 from models.errors import WeightsError
+from models.files import file_sha256
 from models.iou import rotated_iou
 from models.teacher import FisheyeTeacher, TeacherConfig, load_teacher
-from models.teacher.nanodet import NANODET_FILE, NANODET_SHA256, NanoDet, file_sha256
+from models.teacher.nanodet import NANODET_FILE, NANODET_SHA256, NanoDet
 
 PROVENANCE = NANODET_FILE.parent / "PROVENANCE.md"
 

@@ -34,23 +34,27 @@ def rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+def train_argv(dataset: Path, out: Path, *extra: str) -> list[str]:
+    """``occupancy train`` for 2 epochs of the tiny recipe on ``dataset`` (also the validation set)."""
+    return [
+        "train",
+        "--data",
+        str(dataset),
+        "--val",
+        str(dataset),
+        "--epochs",
+        "2",
+        "--out",
+        str(out),
+        *extra,
+        *TINY,
+    ]
+
+
 @pytest.fixture(scope="module")
 def tiny_run(drawn_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("run") / "full"
-    code = main(
-        [
-            "train",
-            "--data",
-            str(drawn_dataset),
-            "--val",
-            str(drawn_dataset),
-            "--epochs",
-            "2",
-            "--out",
-            str(out),
-            *TINY,
-        ]
-    )
+    code = main(train_argv(drawn_dataset, out))
     assert code == 0
     return out
 
@@ -101,22 +105,7 @@ def test_resume_continues_exactly_like_an_uninterrupted_run(
     )
     train(cfg, progress=False, stop_after=1)
     assert [r["epoch"] for r in rows(out / "metrics.csv")] == ["1"]
-    code = main(
-        [
-            "train",
-            "--data",
-            str(drawn_dataset),
-            "--val",
-            str(drawn_dataset),
-            "--epochs",
-            "2",
-            "--out",
-            str(out),
-            "--resume",
-            str(out / "last.pt"),
-            *TINY,
-        ]
-    )
+    code = main(train_argv(drawn_dataset, out, "--resume", str(out / "last.pt")))
     assert code == 0
     resumed, full = rows(out / "metrics.csv"), rows(tiny_run / "metrics.csv")
     assert [r["epoch"] for r in resumed] == ["1", "2"]

@@ -16,9 +16,9 @@ import pytest
 from service.api import create_app
 from service.api.context import ApiContext
 from service.api.server import ApiServer
-from service.bench.api import SyntheticFeed, synthetic_hub
 from service.config.model import HttpConfig
 from service.hub import Hub
+from service.synthetic_feed import SyntheticFeed, synthetic_hub
 from service.types import CameraId, HistoryPoint
 
 WIDTH, HEIGHT = 320, 240
@@ -122,6 +122,18 @@ def _no_env_token(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("OCCUPANCY_TOKEN", raising=False)
 
 
+def read_head(sock: socket.socket, size: int = 1) -> bytes:
+    """What ``sock`` receives up to the end of an HTTP head (``recv(size)`` at a time, so with
+    ``size`` > 1 part of the body may come too), or until the peer closes."""
+    data = b""
+    while b"\r\n\r\n" not in data:
+        chunk = sock.recv(size)
+        if not chunk:
+            break
+        data += chunk
+    return data
+
+
 def raw_ws_handshake(
     host: str, port: int, path: str, *, rcvbuf: int | None = None, headers: dict[str, str] | None = None
 ) -> tuple[socket.socket, bytes]:
@@ -139,13 +151,7 @@ def raw_ws_handshake(
             f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n{extra}\r\n"
         ).encode()
     )
-    head = b""
-    while b"\r\n\r\n" not in head:
-        chunk = sock.recv(1)
-        if not chunk:
-            break
-        head += chunk
-    return sock, head
+    return sock, read_head(sock)
 
 
 def web_root() -> Path:

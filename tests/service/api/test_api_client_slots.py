@@ -13,16 +13,17 @@ poll on a count with a generous deadline; nothing asserts on durations.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import socket
 import threading
-import time
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Iterator
+from typing import Any, TypeVar
 
 import httpx
 import pytest
-from api_support import Live, raw_ws_handshake
+from api_support import Live, raw_ws_handshake, read_head
+from polling import wait_until
 from prometheus_client.parser import text_string_to_metric_families
 from websockets.asyncio.client import connect as aconnect
 from websockets.exceptions import ConnectionClosed
@@ -42,16 +43,6 @@ DEADLINE_S = 60.0  # generous: the machine may be busy; the checks are on counts
 
 
 # ----------------------------------------------------------------------------------------- helpers
-
-
-def wait_until(predicate: Callable[[], bool], timeout: float, interval: float = 0.1) -> bool:
-    """Poll ``predicate`` until it holds or ``timeout`` seconds pass; its last answer."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(interval)
-    return predicate()
 
 
 def metric(live: Live, name: str, **labels: str) -> float:
@@ -83,12 +74,7 @@ def dead_mjpeg(live: Live) -> socket.socket:
     sock.connect(("127.0.0.1", live.server.port))
     port = live.server.port
     sock.sendall(f"GET {MJPEG} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode())
-    head = b""
-    while b"\r\n\r\n" not in head:
-        chunk = sock.recv(1)
-        if not chunk:
-            break
-        head += chunk
+    head = read_head(sock)
     assert b" 200 " in head.split(b"\r\n", 1)[0], head
     return sock
 
@@ -110,8 +96,8 @@ def admitted_ws(live: Live, path: str) -> bool:
     return True
 
 
-class WsReader(threading.Thread):
-    """A live viewer: reads every message of one WebSocket until stopped."""
+class StreamReader(threading.Thread):
+    """A live client that reads until stopped; ``received`` counts what it read (messages, parts)."""
 
     def __init__(self, url: str) -> None:
         super().__init__(daemon=True)
@@ -122,68 +108,84 @@ class WsReader(threading.Thread):
 
     def run(self) -> None:
         try:
-            with connect(self.url, open_timeout=10, max_size=None) as ws:
-                while not self._stop_reading.is_set():
-                    try:
-                        ws.recv(timeout=0.5)
-                    except TimeoutError:
-                        continue
-                    self.received += 1
+            self.read()
         except BaseException as err:  # reported by the test
             self.error = err
+
+    def read(self) -> None:
+        raise NotImplementedError
 
     def stop(self) -> None:
         self._stop_reading.set()
         self.join(10)
 
 
-class MjpegReader(threading.Thread):
+R = TypeVar("R", bound="StreamReader")
+
+
+class WsReader(StreamReader):
+    """A live viewer: reads every message of one WebSocket until stopped."""
+
+    def read(self) -> None:
+        with connect(self.url, open_timeout=10, max_size=None) as ws:
+            while not self._stop_reading.is_set():
+                try:
+                    ws.recv(timeout=0.5)
+                except TimeoutError:
+                    continue
+                self.received += 1
+
+
+class MjpegReader(StreamReader):
     """A live MJPEG client: counts the parts it reads until stopped."""
 
-    def __init__(self, url: str) -> None:
-        super().__init__(daemon=True)
-        self.url = url
-        self.parts = 0
-        self.error: BaseException | None = None
-        self._stop_reading = threading.Event()
-
-    def run(self) -> None:
+    def read(self) -> None:
         tail = b""
-        try:
-            with httpx.stream("GET", self.url, timeout=10) as response:
-                response.raise_for_status()
-                for chunk in response.iter_bytes():
-                    data = tail + chunk
-                    self.parts += data.count(BOUNDARY)
-                    tail = data[-(len(BOUNDARY) - 1) :]
-                    if self._stop_reading.is_set():
-                        return
-        except BaseException as err:  # reported by the test
-            self.error = err
-
-    def stop(self) -> None:
-        self._stop_reading.set()
-        self.join(10)
+        with httpx.stream("GET", self.url, timeout=10) as response:
+            response.raise_for_status()
+            for chunk in response.iter_bytes():
+                data = tail + chunk
+                self.received += data.count(BOUNDARY)
+                tail = data[-(len(BOUNDARY) - 1) :]
+                if self._stop_reading.is_set():
+                    return
 
 
-def close_all(socks: list[socket.socket]) -> None:
-    for sock in socks:
-        sock.close()
+@contextlib.contextmanager
+def reading(reader: R, first: int = 3) -> Iterator[tuple[R, list[socket.socket]]]:
+    """Start ``reader`` and wait for its ``first`` messages; yields it with a list for the dead
+    clients the test opens. At the end: stops it, closes them, and checks it was never dropped."""
+    reader.start()
+    dead: list[socket.socket] = []
+    try:
+        assert wait_until(lambda: reader.received >= first, DEADLINE_S)
+        yield reader, dead
+    finally:
+        reader.stop()
+        for sock in dead:
+            sock.close()
+    assert reader.error is None  # the live client was never dropped beside the dead ones
 
 
 # --------------------------------------------------------------------------- caps under concurrency
 
 
-async def _ws_rush(url: str, clients: int) -> list[tuple[str, int | None, str]]:
-    """``clients`` WebSockets at once; each admitted one is held until every client has its answer."""
-    answered = 0
+def answers(clients: int) -> tuple[Callable[[], None], asyncio.Event]:
+    """``(answer, everyone)``: each client calls ``answer()``; ``everyone`` is set once all have."""
     everyone = asyncio.Event()
+    answered = [0]
 
     def answer() -> None:
-        nonlocal answered
-        answered += 1
-        if answered == clients:
+        answered[0] += 1
+        if answered[0] == clients:
             everyone.set()
+
+    return answer, everyone
+
+
+async def _ws_rush(url: str, clients: int) -> list[tuple[str, int | None, str]]:
+    """``clients`` WebSockets at once; each admitted one is held until every client has its answer."""
+    answer, everyone = answers(clients)
 
     async def one() -> tuple[str, int | None, str]:
         async with aconnect(url, open_timeout=30, max_size=None) as ws:
@@ -201,14 +203,7 @@ async def _ws_rush(url: str, clients: int) -> list[tuple[str, int | None, str]]:
 
 async def _mjpeg_rush(url: str, clients: int) -> list[tuple[int, Any, str | None]]:
     """``clients`` MJPEG requests at once; each 200 is held until every request has its answer."""
-    answered = 0
-    everyone = asyncio.Event()
-
-    def answer() -> None:
-        nonlocal answered
-        answered += 1
-        if answered == clients:
-            everyone.set()
+    answer, everyone = answers(clients)
 
     limits = httpx.Limits(max_connections=clients, max_keepalive_connections=0)
     async with httpx.AsyncClient(timeout=30, limits=limits) as http:
@@ -294,12 +289,8 @@ def test_video_events_and_mjpeg_each_have_their_own_cap(serve: Serve) -> None:
 def test_dead_video_viewers_are_dropped_and_a_new_viewer_gets_in(serve: Serve) -> None:
     cap = 4
     live = serve(fps=15, feed=NOISY, max_video_clients=cap, client_send_timeout_s=2.0)
-    viewer = WsReader(f"{live.ws_url}{VIDEO}")
-    viewer.start()
-    dead: list[socket.socket] = []
-    try:
-        assert wait_until(lambda: viewer.received >= 3, DEADLINE_S)
-        dead = [dead_ws(live, VIDEO) for _ in range(cap - 1)]
+    with reading(WsReader(f"{live.ws_url}{VIDEO}")) as (viewer, dead):
+        dead += [dead_ws(live, VIDEO) for _ in range(cap - 1)]
         assert in_use(live, "video") == cap
         code, reason = refusal(live, VIDEO)  # the cap is full of clients that never read
         assert code == 1013 and "too many video clients" in reason
@@ -311,21 +302,13 @@ def test_dead_video_viewers_are_dropped_and_a_new_viewer_gets_in(serve: Serve) -
         if server_module.TCP_USER_TIMEOUT is not None:
             # The dead connections are closed at the server too, not only uncounted.
             assert wait_until(lambda: live.server.open_connections == 1, DEADLINE_S)
-    finally:
-        viewer.stop()
-        close_all(dead)
-    assert viewer.error is None  # the live viewer was never dropped beside the dead ones
 
 
 def test_dead_event_clients_are_dropped_and_a_new_client_gets_in(serve: Serve) -> None:
     cap = 3
     live = serve(max_event_clients=cap, client_send_timeout_s=2.0)
-    reader = WsReader(f"{live.ws_url}{EVENTS}")
-    reader.start()
-    dead: list[socket.socket] = []
-    try:
-        assert wait_until(lambda: reader.received >= 3, DEADLINE_S)
-        dead = [dead_ws(live, EVENTS) for _ in range(cap - 1)]
+    with reading(WsReader(f"{live.ws_url}{EVENTS}")) as (reader, dead):
+        dead += [dead_ws(live, EVENTS) for _ in range(cap - 1)]
         assert in_use(live, "events") == cap
         code, reason = refusal(live, EVENTS)
         assert code == 1013 and "too many event clients" in reason
@@ -334,46 +317,30 @@ def test_dead_event_clients_are_dropped_and_a_new_client_gets_in(serve: Serve) -
         assert metric(live, "occupancy_api_clients", camera="cam0", kind="events") == 1
         assert admitted_ws(live, EVENTS)
         assert wait_until(lambda: reader.received >= before + 10, DEADLINE_S)
-    finally:
-        reader.stop()
-        close_all(dead)
-    assert reader.error is None
 
 
 def test_dead_mjpeg_clients_are_dropped_and_a_new_client_gets_in(serve: Serve) -> None:
     cap = 3
     live = serve(fps=15, feed=NOISY, max_video_clients=cap, client_send_timeout_s=2.0)
-    reader = MjpegReader(f"{live.url}{MJPEG}")
-    reader.start()
-    dead: list[socket.socket] = []
-    try:
-        assert wait_until(lambda: reader.parts >= 3, DEADLINE_S)
-        dead = [dead_mjpeg(live) for _ in range(cap - 1)]
+    with reading(MjpegReader(f"{live.url}{MJPEG}")) as (reader, dead):
+        dead += [dead_mjpeg(live) for _ in range(cap - 1)]
         assert in_use(live, "mjpeg") == cap
         assert httpx.get(f"{live.url}{MJPEG}", timeout=10).status_code == 503
-        before = reader.parts
+        before = reader.received
         assert wait_until(lambda: in_use(live, "mjpeg") == 1, DEADLINE_S)
         assert metric(live, "occupancy_api_clients", camera="cam0", kind="mjpeg") == 1
         with httpx.stream("GET", f"{live.url}{MJPEG}", timeout=10) as newcomer:
             assert newcomer.status_code == 200
             assert BOUNDARY in next(newcomer.iter_bytes())
-        assert wait_until(lambda: reader.parts >= before + 10, DEADLINE_S)
-    finally:
-        reader.stop()
-        close_all(dead)
-    assert reader.error is None
+        assert wait_until(lambda: reader.received >= before + 10, DEADLINE_S)
 
 
 def test_send_deadline_alone_drops_dead_clients(serve: Serve, monkeypatch: pytest.MonkeyPatch) -> None:
     """Without TCP_USER_TIMEOUT (platforms that lack it) the per-send deadline still frees the slots."""
     monkeypatch.setattr(server_module, "TCP_USER_TIMEOUT", None)
     live = serve(fps=15, feed=NOISY, max_video_clients=3, client_send_timeout_s=1.0)
-    viewer = WsReader(f"{live.ws_url}{VIDEO}")
-    viewer.start()
-    dead: list[socket.socket] = []
-    try:
-        assert wait_until(lambda: viewer.received >= 3, DEADLINE_S)
-        dead = [dead_ws(live, VIDEO) for _ in range(2)] + [dead_mjpeg(live)]
+    with reading(WsReader(f"{live.ws_url}{VIDEO}")) as (viewer, dead):
+        dead += [dead_ws(live, VIDEO) for _ in range(2)] + [dead_mjpeg(live)]
         assert (in_use(live, "video"), in_use(live, "mjpeg")) == (3, 1)
         assert refusal(live, VIDEO)[0] == 1013
 
@@ -385,7 +352,3 @@ def test_send_deadline_alone_drops_dead_clients(serve: Serve, monkeypatch: pytes
         before = viewer.received
         assert admitted_ws(live, VIDEO)
         assert wait_until(lambda: viewer.received >= before + 30, DEADLINE_S)
-    finally:
-        viewer.stop()
-        close_all(dead)
-    assert viewer.error is None

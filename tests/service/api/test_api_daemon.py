@@ -16,7 +16,7 @@ from websockets.sync.client import connect
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))
 import daemon_media as dm
-from daemon_fixtures import wait_until
+from polling import wait_until
 
 from service.config.model import CameraConfig, DaemonConfig
 

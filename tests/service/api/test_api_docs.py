@@ -5,25 +5,17 @@ from __future__ import annotations
 
 import hashlib
 import re
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
 import pytest
 from api_support import Live
+from chromium import launch_chromium
 
 from service.api.docs import SWAGGER_UI_DIR
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [  # as tests/clients/clients_support.py launches it
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 LOOPBACK = {"127.0.0.1", "localhost", "::1", "[::1]"}
 
 
@@ -67,15 +59,8 @@ def test_the_vendored_files_match_their_recorded_checksums_and_carry_the_licence
 
 
 @pytest.fixture(scope="module")
-def chromium() -> Any:
-    if not Path(CHROMIUM).exists():
-        pytest.fail(f"{CHROMIUM} is missing: install Debian's chromium package (see .ci/run)")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield browser
-        browser.close()
+def chromium() -> Iterator[Any]:
+    yield from launch_chromium()
 
 
 def test_swagger_ui_renders_the_operations_with_the_network_cut_off(live: Live, chromium: Any) -> None:

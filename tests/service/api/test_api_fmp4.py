@@ -6,6 +6,7 @@ import struct
 
 import pytest
 
+from clients import wire
 from service.api import fmp4
 
 SPS = bytes.fromhex("6742c01e da02 80bf e5c0 4400 0003 0004 0000 0300 f03c 58ba 80".replace(" ", ""))
@@ -26,9 +27,9 @@ def test_api_split_annexb_handles_both_start_codes_and_trailing_zeros() -> None:
         + IDR
         + b"\x00\x00"
     )
-    assert fmp4.split_annexb(stream) == [AUD, SPS, PPS, IDR]
-    assert fmp4.parameter_sets(stream) == (SPS, PPS)
-    assert fmp4.parameter_sets(b"\x00\x00\x01" + IDR) == (None, None)
+    assert wire.split_annexb(stream) == [AUD, SPS, PPS, IDR]
+    assert wire.parameter_sets(stream) == (SPS, PPS)
+    assert wire.parameter_sets(b"\x00\x00\x01" + IDR) == (None, None)
 
 
 def test_api_avcc_sample_has_lengths_and_no_parameter_sets() -> None:
@@ -46,12 +47,12 @@ def test_api_avcc_sample_has_lengths_and_no_parameter_sets() -> None:
 
 
 def test_api_codec_string_and_avcc_record_come_from_the_sps() -> None:
-    assert fmp4.codec_string(SPS) == "avc1.42c01e"
+    assert wire.codec_string(SPS) == "avc1.42c01e"
     record = fmp4.avcc_record(SPS, PPS)
     assert record[:6] == bytes((1, 0x42, 0xC0, 0x1E, 0xFF, 0xE1))
     assert record[6:8] == struct.pack(">H", len(SPS)) and record[8 : 8 + len(SPS)] == SPS
     with pytest.raises(ValueError):
-        fmp4.codec_string(PPS)
+        wire.codec_string(PPS)
     with pytest.raises(ValueError):
         fmp4.avcc_record(SPS, SPS)
 

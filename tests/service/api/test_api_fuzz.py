@@ -14,7 +14,9 @@ from schemathesis.specs.openapi.checks import positive_data_acceptance
 STREAMING = {"get_mjpeg_stream"}  # never ends by design; covered by its own tests
 # A schema cannot say "since before until" or "no 31 February": such schema-valid history queries are
 # rightly 422, so the check that every schema-valid request succeeds is left out there.
-SEMANTIC_422 = {"get_history"}
+# LL-HLS: `_HLS_part` without `_HLS_msn`, or a segment too far ahead, is 400 by the HLS spec
+# (RFC 8216bis, 6.2.5.2), which a schema cannot say either.
+SEMANTIC_REFUSALS = {"get_history", "get_hls_playlist"}
 
 
 def fuzz(operation: Any, base_url: str, headers: dict[str, str], excluded: list[Any]) -> Callable[[], None]:
@@ -43,6 +45,6 @@ def test_api_openapi_fuzz_finds_no_server_error(serve, token: str | None) -> Non
         if op_id in STREAMING:
             continue
         tested.append(op_id)
-        excluded = [positive_data_acceptance] if op_id in SEMANTIC_422 else []
+        excluded = [positive_data_acceptance] if op_id in SEMANTIC_REFUSALS else []
         fuzz(operation, live.url, headers, excluded)()
     assert len(tested) >= 8

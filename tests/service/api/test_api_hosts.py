@@ -14,7 +14,7 @@ import os
 import socket
 
 import pytest
-from api_support import Live
+from api_support import Live, read_head
 
 from service.api.hosts import HostPolicy, parse_host_header
 
@@ -39,12 +39,7 @@ def handshake(
         lines.append(f"Origin: {origin}")
     with socket.create_connection(("127.0.0.1", port), timeout=5) as sock:
         sock.sendall(("\r\n".join(lines) + "\r\n\r\n").encode())
-        data = b""
-        while b"\r\n\r\n" not in data:
-            chunk = sock.recv(4096)
-            if not chunk:
-                break
-            data += chunk
+        data = read_head(sock, 4096)
         head, _, body = data.partition(b"\r\n\r\n")
         status = int(head.split(b" ", 2)[1])
         if status == 101:

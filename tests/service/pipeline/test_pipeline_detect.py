@@ -8,6 +8,7 @@ import time
 import av
 import daemon_media as dm
 import numpy as np
+from polling import wait_until
 
 from service.config.model import CameraConfig, CircleRoi, ModelConfig, VideoConfig
 from service.hub import Hub
@@ -133,9 +134,7 @@ def test_every_frame_is_annotated_encoded_and_published(constant_detector) -> No
         for i in range(12):
             pipeline.mailbox("a").put(frame(i))
             time.sleep(1 / 15)
-        deadline = time.monotonic() + 10
-        while len(samples) < 12 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: len(samples) >= 12, 10)
     finally:
         pipeline.stop()
     assert format_before_first_sample == [True]
@@ -195,9 +194,7 @@ def test_resolution_change_is_letterboxed_into_the_same_stream(constant_detector
         for i in range(6, 12):
             pipeline.mailbox("a").put(frame(i, 320, 160))  # the camera switched to 2:1
             time.sleep(1 / 15)
-        deadline = time.monotonic() + 10
-        while len(samples) < 12 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: len(samples) >= 12, 10)
     finally:
         pipeline.stop()
     assert len(samples) == 12 and pipeline.outputs[0].errors == 0

@@ -7,8 +7,9 @@ import daemon_media as dm
 import numpy as np
 import pytest
 
+from clients.wire import codec_string, split_annexb
 from service.config.model import VideoConfig
-from service.pipeline.encode import H264Encoder, codec_string, output_size, split_annexb
+from service.pipeline.encode import H264Encoder, output_size
 
 
 def encode_clip(frames: int = 25, gop: int = 10) -> tuple[H264Encoder, list]:  # type: ignore[type-arg]

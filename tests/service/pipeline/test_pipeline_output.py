@@ -9,11 +9,13 @@ from typing import Any
 
 import daemon_media as dm
 import numpy as np
+from polling import wait_until
 
 from service.config.model import CameraConfig, ModelConfig, VideoConfig
 from service.hub import Hub
 from service.pipeline import Pipeline
 from service.pipeline.annotate import compose, draw, fit
+from service.pipeline.annotate_tracks import draw_tracks
 from service.pipeline.output import RateCap
 from service.sources.frame import Frame
 from service.types import CameraInfo, CountSnapshot, people_count
@@ -39,12 +41,7 @@ class ScriptedDetector:
 
 
 def wait_for(predicate: Any, timeout: float = 20.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return bool(predicate())
+    return bool(wait_until(predicate, timeout, 0.02))
 
 
 def test_the_video_label_is_the_smoothed_count_rounded_with_the_raw_count_beside_it() -> None:
@@ -82,7 +79,8 @@ def test_the_video_label_is_the_smoothed_count_rounded_with_the_raw_count_beside
 
     def drawn(headline: int, raw: int | None) -> np.ndarray:
         out = compose(image, placement, (320, 320))
-        return draw(out, placement, overlay.boxes, overlay.counted, headline, "Hall", None, STAMP, raw=raw)
+        draw(out, placement, overlay.boxes, overlay.counted, headline, "Hall", None, STAMP, raw=raw)
+        return draw_tracks(out, placement, overlay, camera)  # the track ids and trails on top
 
     assert np.array_equal(shown, drawn(people_count(third.smoothed), raw=third.count))
     assert not np.array_equal(shown, drawn(1, raw=1))  # not the raw count as the headline

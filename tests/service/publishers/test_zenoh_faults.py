@@ -7,7 +7,9 @@ import threading
 import time
 
 import pytest
-from zenoh_support import Collector, RouterProcess, free_port, open_session, wait_until
+from children import Child, zenoh_script
+from polling import wait_until
+from zenoh_support import Collector, RouterProcess, free_port, open_session, subscribed
 
 from service.config.model import ZenohConfig
 from service.hub import Hub
@@ -41,17 +43,11 @@ def test_no_router_at_start_keeps_retrying_then_publishes_the_latest_count() -> 
         assert wait_until(lambda: pub.stats()["session_open_failures"] >= 2, 10)
         assert not pub.connected
         router.start()
-        subscriber = open_session("client", connect=[router.endpoint])
-        got = Collector()
-        sub = subscriber.declare_subscriber("occupancy/*/count", got)
-        try:
+        with subscribed("occupancy/*/count", connect=[router.endpoint]) as got:
             # no new count from the pipeline: the latest one is published again once connected
             assert got.wait_for(lambda: bool(got.on("/count")), 15), pub.stats()
             assert got.json_on("/count")[-1]["frame"] == 19
             assert pub.stats()["republished"] >= 1
-        finally:
-            sub.undeclare()
-            subscriber.close()
     finally:
         pub.close()
         router.stop()
@@ -70,18 +66,12 @@ def test_router_killed_and_restarted_publishing_resumes_by_itself() -> None:
         for frame in range(5):
             cam.counts.publish(snap("cam0", 2, frame))  # published into the void, never blocks
         router.start()
-        subscriber = open_session("client", connect=[router.endpoint])
-        got = Collector()
-        sub = subscriber.declare_subscriber("occupancy/*/count", got)
-        try:
+        with subscribed("occupancy/*/count", connect=[router.endpoint]) as got:
             assert got.wait_for(lambda: bool(got.on("/count")), 15), pub.stats()
             assert got.json_on("/count")[-1]["frame"] == 4  # the latest count, published again
             cam.counts.publish(snap("cam0", 8, 5))
             assert got.wait_for(lambda: any(d["frame"] == 5 for d in got.json_on("/count")), 5)
             assert pub.stats()["neighbour_changes"] >= 2
-        finally:
-            sub.undeclare()
-            subscriber.close()
     finally:
         started = time.monotonic()
         pub.close()
@@ -131,69 +121,55 @@ def test_slow_subscriber_never_stalls_the_hub() -> None:
     assert stats["video_dropped"] + stats["counts_coalesced"] > 0, stats
 
 
-SUBSCRIBER = """
-import json, sys, time, zenoh
-conf = zenoh.Config()
-conf.insert_json5("mode", '"client"')
-conf.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
-conf.insert_json5("scouting/multicast/enabled", "false")
-session = zenoh.open(conf)
-sub = session.declare_subscriber("occupancy/**", lambda s: None)
-print("up", flush=True)
-time.sleep(600)
-"""
+SUBSCRIBER = zenoh_script(
+    "client",
+    "connect/endpoints",
+    setup='sub = session.declare_subscriber("occupancy/**", lambda s: None)',
+    wait="time.sleep(600)",
+)
 
 
 def test_dead_subscriber_behind_a_router_never_stalls_the_hub() -> None:
     """A subscriber process frozen with SIGSTOP (its socket open, reading nothing) while video flows."""
     import os
     import signal
-    import subprocess
     import sys
 
     router = RouterProcess(free_port()).start()
-    frozen = subprocess.Popen(
-        [sys.executable, "-c", SUBSCRIBER, router.endpoint],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    assert frozen.stdout is not None and frozen.stdout.readline().startswith("up")
+    frozen = Child([sys.executable, "-c", SUBSCRIBER, router.endpoint]).start()
+    assert frozen.proc is not None and frozen.first_line.startswith("up")
     hub = make_hub("cam0")
     pub = ZenohPublisher(hub, ZenohConfig(mode="client", connect=[router.endpoint])).start()
-    healthy_session = open_session("client", connect=[router.endpoint])
-    healthy = Collector()
-    sub = healthy_session.declare_subscriber("occupancy/*/count", healthy)
     cam = hub.get("cam0")
     assert cam is not None
     durations: list[float] = []
     try:
-        assert wait_until(lambda: pub.connected, 10)
-        time.sleep(0.5)
-        os.kill(frozen.pid, signal.SIGSTOP)
-        payload = bytes(200_000)
+        with subscribed("occupancy/*/count", connect=[router.endpoint]) as healthy:
+            assert wait_until(lambda: pub.connected, 10)
+            time.sleep(0.5)
+            os.kill(frozen.proc.pid, signal.SIGSTOP)
+            payload = bytes(200_000)
 
-        def feed() -> None:
-            for i in range(150):  # 30 fps for 5 s: 30 MB toward a reader that reads nothing
-                t0 = time.perf_counter()
-                cam.video.publish(VideoSample("cam0", payload, i * 3000, i % 30 == 0, time.time(), i))
-                cam.counts.publish(snap("cam0", i % 5, i))
-                durations.append(time.perf_counter() - t0)
-                time.sleep(1 / 30)
+            def feed() -> None:
+                for i in range(150):  # 30 fps for 5 s: 30 MB toward a reader that reads nothing
+                    t0 = time.perf_counter()
+                    cam.video.publish(VideoSample("cam0", payload, i * 3000, i % 30 == 0, time.time(), i))
+                    cam.counts.publish(snap("cam0", i % 5, i))
+                    durations.append(time.perf_counter() - t0)
+                    time.sleep(1 / 30)
 
-        feeder = threading.Thread(target=feed, daemon=True)
-        feeder.start()
-        feeder.join(60)  # a publish that waited on the frozen reader would hold the feeder for good
-        assert not feeder.is_alive(), f"the hub stalled after {len(durations)} of 150 samples: {pub.stats()}"
-        assert healthy.wait_for(lambda: any(d["frame"] >= 140 for d in healthy.json_on("/count")), 10), (
-            pub.stats(),
-            len(healthy.samples),
-        )
+            feeder = threading.Thread(target=feed, daemon=True)
+            feeder.start()
+            feeder.join(60)  # a publish that waited on the frozen reader would hold the feeder for good
+            assert not feeder.is_alive(), (
+                f"the hub stalled after {len(durations)} of 150 samples: {pub.stats()}"
+            )
+            assert healthy.wait_for(lambda: any(d["frame"] >= 140 for d in healthy.json_on("/count")), 10), (
+                pub.stats(),
+                len(healthy.samples),
+            )
     finally:
-        os.kill(frozen.pid, signal.SIGKILL)
-        frozen.wait(5)
-        sub.undeclare()
-        healthy_session.close()
+        frozen.kill()
         pub.close()
         router.stop()
     print(f"hub publish with a frozen subscriber: max {max(durations) * 1e3:.2f} ms; {pub.stats()}")

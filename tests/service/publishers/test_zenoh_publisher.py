@@ -8,12 +8,13 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from zenoh_support import Collector, RouterProcess, free_port, open_session, wait_until
+from polling import wait_until
+from zenoh_support import RouterProcess, free_port, open_session, subscribed
 
+from clients.wire import decode_video_attachment
 from service.config.model import ZenohConfig
 from service.hub import Hub
 from service.publishers.zenoh import ZenohPublisher
-from service.publishers.zenoh_wire import decode_video_attachment
 from service.store.history import HistoryStore
 from service.types import CameraInfo, CameraState, CameraStatus, CountSnapshot, Detection, VideoSample
 
@@ -33,26 +34,22 @@ def test_peer_publishes_every_kind_with_its_encoding_and_qos() -> None:
     port = free_port()
     hub = make_hub("cam0")
     cfg = ZenohConfig(mode="peer", listen=[f"tcp/127.0.0.1:{port}"], key_prefix="site/a")
-    with ZenohPublisher(hub, cfg) as pub:
-        sub_session = open_session("peer", connect=[f"tcp/127.0.0.1:{port}"])
-        got = Collector()
-        sub = sub_session.declare_subscriber("site/a/**", got)
-        try:
-            assert wait_until(lambda: pub.connected, 10)
-            time.sleep(0.3)  # the subscription reaches the publisher's side
-            cam = hub.get("cam0")
-            assert cam is not None
-            cam.counts.publish(snapshot("cam0", 3, frame=7, ts=1_767_268_800.5))
-            cam.status.publish(CameraStatus("cam0", CameraState.STREAMING, 1_767_268_801.0, "ok"))
-            au = b"\x00\x00\x00\x01\x67" + bytes(100)
-            cam.video.publish(VideoSample("cam0", au, pts=90_000, keyframe=True, timestamp=1.5, sequence=42))
-            assert got.wait_for(
-                lambda: got.on("/count") and got.on("/detections") and got.on("/video") and got.on("/status"),
-                10,
-            )
-        finally:
-            sub.undeclare()
-            sub_session.close()
+    with (
+        ZenohPublisher(hub, cfg) as pub,
+        subscribed("site/a/**", mode="peer", connect=[f"tcp/127.0.0.1:{port}"]) as got,
+    ):
+        assert wait_until(lambda: pub.connected, 10)
+        time.sleep(0.3)  # the subscription reaches the publisher's side
+        cam = hub.get("cam0")
+        assert cam is not None
+        cam.counts.publish(snapshot("cam0", 3, frame=7, ts=1_767_268_800.5))
+        cam.status.publish(CameraStatus("cam0", CameraState.STREAMING, 1_767_268_801.0, "ok"))
+        au = b"\x00\x00\x00\x01\x67" + bytes(100)
+        cam.video.publish(VideoSample("cam0", au, pts=90_000, keyframe=True, timestamp=1.5, sequence=42))
+        assert got.wait_for(
+            lambda: got.on("/count") and got.on("/detections") and got.on("/video") and got.on("/status"),
+            10,
+        )
 
     count = got.json_on("/count")[-1]
     assert count == {
@@ -107,19 +104,15 @@ def test_router_mode_accepts_clients() -> None:
     port = free_port()
     hub = make_hub("cam0")
     cfg = ZenohConfig(mode="router", listen=[f"tcp/127.0.0.1:{port}"], publish_video=False)
-    with ZenohPublisher(hub, cfg) as pub:
-        client = open_session("client", connect=[f"tcp/127.0.0.1:{port}"])
-        got = Collector()
-        sub = client.declare_subscriber("occupancy/*/count", got)
-        try:
-            assert wait_until(lambda: pub.connected, 10)
-            time.sleep(0.3)
-            hub.get("cam0").counts.publish(snapshot("cam0", 4, frame=3))  # type: ignore[union-attr]
-            assert got.wait_for(lambda: bool(got.on("/count")), 5)
-            assert got.json_on("/count")[-1]["count"] == 4
-        finally:
-            sub.undeclare()
-            client.close()
+    with (
+        ZenohPublisher(hub, cfg) as pub,
+        subscribed("occupancy/*/count", connect=[f"tcp/127.0.0.1:{port}"]) as got,
+    ):
+        assert wait_until(lambda: pub.connected, 10)
+        time.sleep(0.3)
+        hub.get("cam0").counts.publish(snapshot("cam0", 4, frame=3))  # type: ignore[union-attr]
+        assert got.wait_for(lambda: bool(got.on("/count")), 5)
+        assert got.json_on("/count")[-1]["count"] == 4
 
 
 def test_history_queryable_answers_ranges_and_rejects_bad_parameters(tmp_path: Path) -> None:

@@ -19,7 +19,8 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from zenoh_support import Collector, free_port, wait_until
+from polling import wait_until
+from zenoh_support import Collector, free_port
 
 from service.config.model import ZenohConfig, ZenohTls
 from service.hub import Hub

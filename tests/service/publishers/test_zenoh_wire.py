@@ -4,15 +4,9 @@ from __future__ import annotations
 
 import pytest
 
+from clients.wire import VIDEO_ATTACHMENT, decode_video_attachment, encode_video_attachment
 from service.publishers.buffers import DropOldest, LatestMailbox
-from service.publishers.zenoh_session import backoff_delays
-from service.publishers.zenoh_wire import (
-    VIDEO_ATTACHMENT,
-    BadQuery,
-    decode_video_attachment,
-    encode_video_attachment,
-    parse_history_request,
-)
+from service.publishers.zenoh_wire import BadQuery, parse_history_request
 from service.types import VideoSample
 
 
@@ -67,12 +61,3 @@ def test_buffers_are_bounded_and_count_what_they_drop() -> None:
     for i in range(10):
         fifo.put(i)
     assert fifo.take_all() == [7, 8, 9] and fifo.dropped == 7 and fifo.wake.is_set()
-
-
-def test_backoff_grows_to_its_cap_with_jitter() -> None:
-    import random
-
-    delays = backoff_delays(0.5, 5.0, rng=random.Random(1))
-    values = [next(delays) for _ in range(8)]
-    assert all(0.4 <= v <= 6.0 for v in values)
-    assert values[0] < 0.61 and min(values[4:]) >= 4.0

@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
-import os
-import signal
-import socket
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -15,65 +11,7 @@ from typing import Any
 
 import pytest
 import zenoh
-
-ROUTER_SCRIPT = """
-import json, sys, time, zenoh
-conf = zenoh.Config()
-conf.insert_json5("mode", '"router"')
-conf.insert_json5("listen/endpoints", json.dumps([sys.argv[1]]))
-conf.insert_json5("scouting/multicast/enabled", "false")
-session = zenoh.open(conf)
-print("router up", flush=True)
-sys.stdin.read()  # until the test closes our stdin (or kills us)
-session.close()
-"""
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-class RouterProcess:
-    """A Zenoh router in a child process on ``tcp/127.0.0.1:port``; ``kill()`` is SIGKILL."""
-
-    def __init__(self, port: int) -> None:
-        self.endpoint = f"tcp/127.0.0.1:{port}"
-        self.proc: subprocess.Popen[str] | None = None
-
-    def start(self, timeout: float = 10.0) -> RouterProcess:
-        deadline = time.monotonic() + timeout
-        while True:  # the port of a router just killed can take a moment to be free again
-            self.proc = subprocess.Popen(
-                [sys.executable, "-c", ROUTER_SCRIPT, self.endpoint],
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.DEVNULL,
-                text=True,
-            )
-            assert self.proc.stdout is not None
-            line = self.proc.stdout.readline()
-            if line.startswith("router up"):
-                return self
-            self.proc.wait()
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"router on {self.endpoint} did not start")
-            time.sleep(0.2)
-
-    def kill(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            os.kill(self.proc.pid, signal.SIGKILL)
-            self.proc.wait(5)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            assert self.proc.stdin is not None
-            self.proc.stdin.close()
-            try:
-                self.proc.wait(3)
-            except subprocess.TimeoutExpired:
-                self.kill()
+from children import RouterProcess, free_port
 
 
 @pytest.fixture
@@ -141,10 +79,17 @@ class Collector:
         return True
 
 
-def wait_until(predicate: Callable[[], bool], timeout: float, step: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(step)
-    return predicate()
+@contextlib.contextmanager
+def subscribed(
+    key: str, collector: Collector | None = None, *, mode: str = "client", connect: Sequence[str] = ()
+) -> Iterator[Collector]:
+    """A session of its own (``mode``, connected to ``connect``) subscribed to ``key`` with
+    ``collector`` (a new one by default); undeclared and closed at the end."""
+    got = collector or Collector()
+    session = open_session(mode, connect=connect)
+    sub = session.declare_subscriber(key, got)
+    try:
+        yield got
+    finally:
+        sub.undeclare()
+        session.close()

@@ -1,39 +1,15 @@
-"""Backoff, redaction, the one-slot mailbox and source kinds."""
+"""Redaction, the one-slot mailbox and source kinds."""
 
 from __future__ import annotations
 
-import random
 import threading
 import time
 
 import numpy as np
 import pytest
 
-from service.sources import Backoff, Frame, LatestFrame, SourceKind, redact_url, source_kind
+from service.sources import Frame, LatestFrame, SourceKind, redact_url, source_kind
 from service.sources.redact import redact_text, url_secrets
-
-
-def test_backoff_doubles_with_jitter_and_is_capped() -> None:
-    backoff = Backoff(1.0, 30.0, rng=random.Random(3))
-    delays = [backoff.next() for _ in range(12)]
-    assert all(1.0 <= d <= 30.0 for d in delays)
-    assert delays[0] <= 1.25 and 1.5 <= delays[1] <= 2.5 and 3.0 <= delays[2] <= 5.0
-    assert all(22.5 <= d <= 30.0 for d in delays[6:])  # capped
-    assert len({round(d, 6) for d in delays[1:5]}) == 4  # jittered
-    backoff.reset()
-    assert backoff.next() <= 1.25
-
-
-def test_backoff_is_never_zero_nor_below_the_minimum() -> None:
-    with pytest.raises(ValueError):
-        Backoff(0.0, 30.0)
-    backoff = Backoff(1.0, 30.0)
-    delays = []
-    for _ in range(200):
-        delays.append(backoff.next())
-        if len(delays) % 10 == 0:
-            backoff.reset()
-    assert min(delays) >= 1.0 and max(delays) <= 30.0
 
 
 @pytest.mark.parametrize(

@@ -6,19 +6,21 @@ cannot be opened at all is a plain file where the folder should be.
 
 from __future__ import annotations
 
-import os
 import sqlite3
-import subprocess
 import time
-from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+import tmpfs
+from polling import wait_until
+from tmpfs import fill
 
 from service.errors import StoreError
 from service.store import HistoryStore
 from service.store.history import DB_NAME, RESERVE_BYTES, RESERVE_NAME, WAL_AUTOCHECKPOINT_PAGES
 from service.types import CountSnapshot
+
+small_disk = tmpfs.small_disk  # the fixture: a 512 KiB tmpfs (root only)
 
 WAL_FRAME = 4096 + 24
 WAL_CAP = 32 + (WAL_AUTOCHECKPOINT_PAGES + 8) * WAL_FRAME
@@ -32,43 +34,6 @@ def snap(camera: str, t: float, count: int) -> CountSnapshot:
 def wal_bytes(data: Path) -> int:
     wal = data / f"{DB_NAME}-wal"
     return wal.stat().st_size if wal.exists() else 0
-
-
-def wait_until(predicate: Callable[[], bool], timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
-
-
-@pytest.fixture
-def small_disk(tmp_path: Path) -> Iterator[Path]:
-    """A 512 KiB tmpfs (root only)."""
-    path = tmp_path / "small"
-    path.mkdir()
-    if os.geteuid() != 0:
-        pytest.skip("mounting a small tmpfs needs root")
-    result = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=512k", "tmpfs", str(path)], capture_output=True
-    )
-    if result.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {result.stderr.decode().strip()}")
-    yield path
-    subprocess.run(["umount", "-l", str(path)], check=False)
-
-
-def fill(path: Path) -> Path:
-    """Write a file until the disk is full; returns it."""
-    filler = path / "filler"
-    with open(filler, "ab", buffering=0) as fh:
-        try:
-            while True:
-                fh.write(b"\0" * 1024)
-        except OSError:
-            pass
-    return filler
 
 
 def integrity(data: Path) -> str:

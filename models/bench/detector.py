@@ -188,7 +188,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from service.errors import UsageError
+    from models.errors import UsageError
 
     if args.runs < 1:
         raise UsageError(f"--runs must be at least 1, got {args.runs}")

@@ -11,7 +11,7 @@ import json
 import shlex
 from pathlib import Path
 
-from service.errors import UsageError
+from models.errors import UsageError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

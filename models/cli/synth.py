@@ -116,7 +116,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from service.errors import UsageError
+    from models.errors import UsageError
 
     if args.out is None and args.video is None:
         raise UsageError("--out DIR is required (or --video FILE.mp4)")

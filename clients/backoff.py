@@ -1,4 +1,9 @@
-"""Exponential reconnect delays with jitter, never zero and never past the cap."""
+"""Exponential retry delays with jitter, never zero and never past the cap.
+
+One implementation for every retry loop: the daemon's camera reconnects and history-store opens, its
+Zenoh session, and ``occupancy watch``. Like :mod:`clients.wire` it imports nothing but the standard
+library, so the service may import it.
+"""
 
 from __future__ import annotations
 
@@ -6,11 +11,11 @@ import random
 
 
 class Backoff:
-    """Delays around ``minimum * 2**k`` seconds (+-25 % jitter), always within ``[minimum, maximum]``.
+    """Delays around ``minimum * 2**k`` seconds (+-``jitter``), always within ``[minimum, maximum]``.
 
     With the defaults every delay is between 1 s and 30 s: never zero, never a tight loop, and
-    cameras that failed together do not retry in step. ``reset()`` after a source has delivered
-    frames again starts the series over.
+    cameras that failed together do not retry in step. ``reset()`` after a try has succeeded starts
+    the series over. It is also an endless iterator: ``next(backoff)`` is ``backoff.next()``.
     """
 
     def __init__(
@@ -37,3 +42,9 @@ class Backoff:
 
     def reset(self) -> None:
         self.attempt = 0
+
+    def __iter__(self) -> Backoff:
+        return self
+
+    def __next__(self) -> float:
+        return self.next()

@@ -29,11 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from models.cli.synth import parse_people
+    from models.errors import UsageError
     from models.synth.lighting import develop
     from models.synth.room import render_room
     from models.synth.scene import SceneConfig, SceneRenderer
-    from service.cli.synth import parse_people
-    from service.errors import UsageError
 
     if args.frames < 1 or args.runs < 1 or not 64 <= args.size <= 4096:
         raise UsageError("--frames and --runs must be at least 1 and --size 64..4096")

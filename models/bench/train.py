@@ -52,9 +52,9 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from models.anchors import anchors_for
+    from models.errors import UsageError
     from models.loss import RotatedYoloLoss
     from models.net import VARIANTS, build_model
-    from service.errors import UsageError
 
     if args.variant not in VARIANTS:
         raise UsageError(f"--variant: unknown {args.variant!r}; expected one of {', '.join(VARIANTS)}")

@@ -143,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         import shapely  # noqa: F401 - the baseline needs it
     except ImportError:
-        from service.errors import UsageError
+        from models.errors import UsageError
 
         raise UsageError("bench geometry: shapely is needed for the baseline (pip install shapely)") from None
     import torch
@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     from models.nms import _torch_onms, onms
 
     if args.runs < 1 or args.baseline_runs < 1 or (args.threads is not None and args.threads < 1):
-        from service.errors import UsageError
+        from models.errors import UsageError
 
         raise UsageError("bench geometry: --runs, --baseline-runs and --threads must be at least 1")
     if args.threads is not None:

@@ -1,4 +1,4 @@
-"""Figures for the Zenoh side: ``python -m service.publishers.zenoh_bench`` (loopback, ~20 s).
+"""Figures for the Zenoh side: ``occupancy bench zenoh [--json]`` (loopback, ~20 s).
 
 1. What a hub publish (one count + one 50 kB access unit) costs the pipeline's thread: no
    listener (baseline), with the ZenohPublisher and a healthy subscriber, and with a subscriber
@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import statistics
 import threading
@@ -120,10 +121,31 @@ def latency(via_router: bool, n: int = 200) -> tuple[float, float]:
     return _pct(got, 0.5), _pct(got, 0.95)
 
 
-def main() -> None:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def run(args: argparse.Namespace) -> int:
+    costs = {kind: hub_cost(kind) for kind in ("baseline", "healthy subscriber", "slow subscriber")}
+    latencies = {via_router: latency(via_router) for via_router in (False, True)}
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "hub_publish_us": {
+                        kind: {"median": med, "p99": p99, "stats": stats}
+                        for kind, (med, p99, stats) in costs.items()
+                    },
+                    "count_latency_ms": {
+                        ("client via router" if via_router else "peer to peer"): {"p50": p50, "p95": p95}
+                        for via_router, (p50, p95) in latencies.items()
+                    },
+                }
+            )
+        )
+        return 0
     print("hub publish cost on the pipeline's thread (count + 50 kB access unit), 400 publishes:")
-    for kind in ("baseline", "healthy subscriber", "slow subscriber"):
-        med, p99, stats = hub_cost(kind)
+    for kind, (med, p99, stats) in costs.items():
         extra = (
             f"  video published {stats['video_published']}, dropped {stats['video_dropped']};"
             f" counts published {stats['counts_published']}, coalesced {stats['counts_coalesced']}"
@@ -131,13 +153,9 @@ def main() -> None:
             else ""
         )
         print(f"  {kind:20s} median {med:7.1f} us  p99 {p99:7.1f} us{extra}")
-    for via_router in (False, True):
-        p50, p95 = latency(via_router)
+    for via_router, (p50, p95) in latencies.items():
         print(
             f"count latency hub -> subscriber, {'client via router' if via_router else 'peer to peer'}: "
             f"p50 {p50:.2f} ms  p95 {p95:.2f} ms"
         )
-
-
-if __name__ == "__main__":
-    main()
+    return 0

@@ -27,11 +27,10 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from models.detector import DEFAULT_WEIGHTS
-    from models.errors import WeightsError
+    from models.errors import UsageError, WeightsError
     from models.export import export_model
     from models.net import build_model
     from models.weights import load_weights
-    from service.errors import UsageError
 
     if args.input_size is not None and (args.input_size <= 0 or args.input_size % 32):
         raise UsageError(f"--input-size must be a positive multiple of 32, got {args.input_size}")

@@ -1,0 +1,316 @@
+"""Multi-object tracking of rotated person boxes by detection, in the spirit of ByteTrack.
+
+Each ``Tracker.update(boxes, scores)`` takes one frame's detections (``[N, 5]`` boxes
+``[cx, cy, w, h, degrees clockwise]`` in pixels, ``[N]`` scores) and returns which track each box
+belongs to. Association runs in stages, each a ``scipy.optimize.linear_sum_assignment`` on a cost of
+``1 - rotated IoU`` plus a centre-distance term, gated so that far-apart pairs never match:
+
+1. confident boxes (``score >= high_score``) against the confirmed tracks, visible or lost;
+2. the remaining low-score boxes (``low_score <= score < high_score``) against the confirmed tracks
+   still unmatched and seen last frame (a partly hidden person keeps their track; a low-score box
+   never starts a track);
+3. the remaining confident boxes against the tentative tracks; the rest with
+   ``score >= birth_score`` start tentative tracks.
+
+A tentative track is confirmed after ``confirm_hits`` consecutive matched frames and only then gets
+its public id (ids count from 1 without gaps); one missed frame ends it. A confirmed track missing
+for more than ``max_lost`` frames is dropped. Motion: ``models.track.motion.FisheyeMotion``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from scipy.optimize import linear_sum_assignment
+
+from models.boxes import BOX_DIM
+from models.iou import rotated_iou
+from models.track.motion import Array, FisheyeMotion
+
+_INFEASIBLE = 1e6
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Birth, confirmation, loss and association settings.
+
+    Attributes:
+        high_score: detections at or above this score go to the first association stage.
+        low_score: detections below this are ignored; between the two they may only extend tracks.
+        birth_score: the least score of a detection that starts a new track.
+        confirm_hits: consecutive matched frames before a track is confirmed and gets an id.
+        max_lost: frames a confirmed track survives without a match (then it is dropped).
+        rim_max_lost: the same for a track lost beyond ``rim_radius`` (a share of the image radius):
+            people leave the view, and rooms through their doors, at the rim of a ceiling fisheye
+            image, so a track lost there is soon dropped rather than handed to the next person
+            who comes in at the same place.
+        rim_radius: where the rim starts, as a share of the image-circle radius.
+        max_cost: pairs whose cost exceeds this are never matched (cost is ``1 - IoU`` plus
+            ``distance_weight`` times the gated centre distance; 0 is a perfect match).
+        distance_weight: weight of the centre-distance term in the cost.
+        gate: a pair is gated out when the centre distance exceeds ``gate`` times the larger of the
+            box's size ``sqrt(w * h)`` and three predicted-position standard deviations, pixels.
+        low_max_cost: ``max_cost`` of the low-score stage (stricter: such boxes are less certain).
+        size_smoothing: weight of the new detection in the exponential average of ``w`` and ``h``.
+        first_frame_confirms: boxes of the very first frame are confirmed at once (no warm-up).
+        motion: the motion model (principal point, image radius, noise).
+    """
+
+    high_score: float = 0.5
+    low_score: float = 0.1
+    birth_score: float = 0.6
+    confirm_hits: int = 2
+    max_lost: int = 30
+    rim_max_lost: int = 5
+    rim_radius: float = 0.6
+    max_cost: float = 1.2
+    distance_weight: float = 0.5
+    gate: float = 1.5
+    low_max_cost: float = 0.9
+    size_smoothing: float = 0.5
+    first_frame_confirms: bool = True
+    motion: FisheyeMotion = field(default_factory=FisheyeMotion)
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.low_score <= self.high_score <= 1.0:
+            raise ValueError(
+                f"need 0 <= low_score <= high_score <= 1, got {self.low_score}, {self.high_score}"
+            )
+        if self.confirm_hits < 1 or self.max_lost < 0:
+            raise ValueError(
+                f"confirm_hits must be >= 1 and max_lost >= 0, got {self.confirm_hits}, {self.max_lost}"
+            )
+
+    @classmethod
+    def for_image(cls, width: int, height: int, **kwargs: object) -> TrackerConfig:
+        """Settings for a ``width`` x ``height`` fisheye image: the centre and radius from its size."""
+        motion = kwargs.pop("motion", None)
+        if motion is None:
+            motion = FisheyeMotion(centre=(width / 2.0, height / 2.0), radius=min(width, height) / 2.0)
+        return cls(motion=motion, **kwargs)  # type: ignore[arg-type]
+
+
+@dataclass
+class Track:
+    """One person's track.
+
+    ``box`` is the last matched (or, while lost, predicted) ``[5]`` box; ``track_id`` is 0 until the
+    track is confirmed. ``hits`` counts matched frames, ``lost`` the frames since the last match.
+    """
+
+    track_id: int
+    box: Array
+    score: float
+    hits: int = 1
+    lost: int = 0
+    confirmed: bool = False
+    age: int = 1
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """What ``Tracker.update`` found in one frame.
+
+    Attributes:
+        track_ids: ``[N]`` int64, the confirmed track id of each input box, 0 for boxes in no
+            confirmed track (tentative, below ``low_score``, or unmatched low-score boxes).
+        tracks: the confirmed tracks matched this frame, in id order.
+        lost: the confirmed tracks not matched this frame but still alive.
+        frame: the index of this frame (0 for the first update).
+    """
+
+    track_ids: Array
+    tracks: list[Track]
+    lost: list[Track]
+    frame: int
+
+    @property
+    def boxes(self) -> Array:
+        """``[K, 5]`` boxes of ``tracks`` (their matched detections, size-smoothed)."""
+        return np.stack([t.box for t in self.tracks]) if self.tracks else np.zeros((0, BOX_DIM))
+
+    @property
+    def ids(self) -> Array:
+        """``[K]`` ids of ``tracks``."""
+        return np.array([t.track_id for t in self.tracks], dtype=np.int64)
+
+
+class Tracker:
+    """Rotated-box multi-object tracker; one instance per camera (not thread-safe)."""
+
+    def __init__(self, config: TrackerConfig | None = None) -> None:
+        self.config = config or TrackerConfig()
+        self.tracks: list[Track] = []
+        self._mean = np.zeros((0, 4))
+        self._cov = np.zeros((0, 2, 2))
+        self._next_id = 1
+        self.frame = -1
+
+    def reset(self) -> None:
+        """Forget every track (ids start again from 1)."""
+        self.__init__(self.config)  # type: ignore[misc]
+
+    # -- association --------------------------------------------------------------------------------
+    def _cost(self, track_idx: Array, pred: Array, boxes: Array, det_idx: Array, std: Array) -> Array:
+        """``[len(track_idx), len(det_idx)]`` cost of predicted boxes against detections."""
+        a, b = pred[track_idx], boxes[det_idx]
+        if not len(a) or not len(b):
+            return np.zeros((len(a), len(b)))
+        iou = rotated_iou(torch.from_numpy(a), torch.from_numpy(b)).numpy()
+        dist = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
+        size = np.sqrt(np.maximum(a[:, 2] * a[:, 3], 1.0))
+        reach = self.config.gate * np.maximum(size, 3.0 * std[track_idx])  # [T] pixels
+        norm = dist / reach[:, None]
+        cost = 1.0 - iou + self.config.distance_weight * np.minimum(norm, 1.0)
+        cost[(norm > 1.0) & (iou <= 0.0)] = _INFEASIBLE
+        return cost
+
+    @staticmethod
+    def _assign(cost: Array, max_cost: float) -> list[tuple[int, int]]:
+        """Minimum-cost matching of a ``[T, D]`` cost matrix -> ``(row, column)`` pairs under ``max_cost``."""
+        if not cost.size:
+            return []
+        rows, cols = linear_sum_assignment(cost)
+        return [(int(r), int(c)) for r, c in zip(rows, cols, strict=True) if cost[r, c] <= max_cost]
+
+    def _max_lost(self, box: Array) -> int:
+        """``max_lost`` for a track whose (predicted) box is ``box``: shorter at the rim."""
+        m = self.config.motion
+        r = np.hypot(box[0] - m.centre[0], box[1] - m.centre[1]) / max(m.radius, 1e-6)
+        return self.config.rim_max_lost if r > self.config.rim_radius else self.config.max_lost
+
+    # -- the frame step -----------------------------------------------------------------------------
+    def update(self, boxes: Array | torch.Tensor, scores: Array | torch.Tensor) -> TrackResult:
+        """Associate one frame's detections with the tracks.
+
+        Args:
+            boxes: ``[N, 5]`` boxes ``[cx, cy, w, h, degrees clockwise]``, pixels.
+            scores: ``[N]`` detection scores in ``[0, 1]``.
+
+        Returns:
+            The confirmed track id of each box and the confirmed tracks (see ``TrackResult``).
+        """
+        cfg = self.config
+        boxes = np.asarray(
+            boxes.detach().cpu() if isinstance(boxes, torch.Tensor) else boxes, dtype=np.float64
+        )
+        scores = np.asarray(
+            scores.detach().cpu() if isinstance(scores, torch.Tensor) else scores, dtype=np.float64
+        )
+        boxes = boxes.reshape(-1, BOX_DIM)
+        scores = scores.reshape(-1)
+        if len(boxes) != len(scores):
+            raise ValueError(f"{len(boxes)} boxes but {len(scores)} scores")
+        self.frame += 1
+        n = len(boxes)
+        track_ids = np.zeros(n, dtype=np.int64)
+
+        # predict every track one frame on; the box turns with its centre's polar angle
+        pred = np.zeros((len(self.tracks), BOX_DIM))
+        std = np.zeros(len(self.tracks))
+        if self.tracks:
+            old_xy = self._mean[:, :2].copy()
+            self._mean, self._cov = cfg.motion.predict(self._mean, self._cov)
+            pred = np.stack([t.box for t in self.tracks]).copy()
+            pred[:, :2] = self._mean[:, :2]
+            m = cfg.motion
+            r = np.hypot(old_xy[:, 0] - m.centre[0], old_xy[:, 1] - m.centre[1])
+            weight = np.clip(r / (0.15 * m.radius), 0.0, 1.0)  # the polar angle is unstable at the centre
+            pred[:, 4] += weight * m.turn(old_xy, self._mean[:, :2])
+            std = m.position_std(self._cov)
+
+        high = np.flatnonzero(scores >= cfg.high_score)
+        low = np.flatnonzero((scores >= cfg.low_score) & (scores < cfg.high_score))
+        confirmed = np.array([i for i, t in enumerate(self.tracks) if t.confirmed], dtype=np.int64)
+        tentative = np.array([i for i, t in enumerate(self.tracks) if not t.confirmed], dtype=np.int64)
+        matches: list[tuple[int, int]] = []  # (track index, detection index)
+
+        # stage 1: confident boxes against confirmed tracks
+        pairs = self._assign(self._cost(confirmed, pred, boxes, high, std), cfg.max_cost)
+        matches += [(int(confirmed[r]), int(high[c])) for r, c in pairs]
+        matched_t = {t for t, _ in matches}
+        matched_d = {d for _, d in matches}
+        # stage 2: low-score boxes against confirmed tracks left over that were seen last frame
+        rest = np.array(
+            [i for i in confirmed if i not in matched_t and self.tracks[i].lost == 0], dtype=np.int64
+        )
+        pairs = self._assign(self._cost(rest, pred, boxes, low, std), cfg.low_max_cost)
+        matches += [(int(rest[r]), int(low[c])) for r, c in pairs]
+        # stage 3: confident boxes left over against tentative tracks
+        high_rest = np.array([d for d in high if d not in matched_d], dtype=np.int64)
+        pairs = self._assign(self._cost(tentative, pred, boxes, high_rest, std), cfg.max_cost)
+        matches += [(int(tentative[r]), int(high_rest[c])) for r, c in pairs]
+        matched_t = {t for t, _ in matches}
+        matched_d = {d for _, d in matches}
+
+        # update matched tracks
+        if matches:
+            ti = np.array([t for t, _ in matches])
+            di = np.array([d for _, d in matches])
+            mean, cov = cfg.motion.update(self._mean[ti], self._cov[ti], boxes[di, :2])
+            self._mean[ti], self._cov[ti] = mean, cov
+            a = cfg.size_smoothing
+            for k, (t, d) in enumerate(matches):
+                track = self.tracks[t]
+                box = boxes[d].copy()
+                box[:2] = mean[k, :2]
+                box[2:4] = a * boxes[d, 2:4] + (1 - a) * track.box[2:4]
+                track.box, track.score = box, float(scores[d])
+                track.hits += 1
+                track.lost = 0
+                if not track.confirmed and track.hits >= cfg.confirm_hits:
+                    track.confirmed = True
+                    track.track_id = self._next_id
+                    self._next_id += 1
+                if track.confirmed:
+                    track_ids[d] = track.track_id
+        # age unmatched tracks; drop tentative ones at once and confirmed ones after max_lost
+        keep: list[int] = []
+        for i, track in enumerate(self.tracks):
+            track.age += 1
+            if i not in matched_t:
+                track.lost += 1
+                track.box = pred[i].copy()
+                if not track.confirmed or track.lost > self._max_lost(track.box):
+                    continue
+            keep.append(i)
+        self.tracks = [self.tracks[i] for i in keep]
+        self._mean, self._cov = self._mean[keep], self._cov[keep]
+
+        # births
+        born = np.array(
+            [d for d in high if d not in matched_d and scores[d] >= cfg.birth_score], dtype=np.int64
+        )
+        if len(born):
+            mean, cov = cfg.motion.initiate(boxes[born, :2])
+            self._mean = np.concatenate([self._mean, mean])
+            self._cov = np.concatenate([self._cov, cov])
+            for d in born:
+                track = Track(0, boxes[d].copy(), float(scores[d]))
+                if cfg.confirm_hits <= 1 or (cfg.first_frame_confirms and self.frame == 0):
+                    track.confirmed = True
+                    track.track_id = self._next_id
+                    self._next_id += 1
+                    track_ids[d] = track.track_id
+                self.tracks.append(track)
+
+        visible = sorted((t for t in self.tracks if t.confirmed and t.lost == 0), key=lambda t: t.track_id)
+        lost = sorted((t for t in self.tracks if t.confirmed and t.lost > 0), key=lambda t: t.track_id)
+        return TrackResult(track_ids, visible, lost, self.frame)
+
+
+def tracker_thresholds(count_threshold: float) -> dict[str, float]:
+    """Tracker score settings for a detector whose counting threshold is ``count_threshold``.
+
+    Boxes 0.25 above the counting threshold are the confident ones (``high_score``, at most 0.9)
+    and may start tracks (``birth_score``); boxes down to a third of the counting threshold (at
+    least 0.05) may only extend tracks (``low_score``: run the detector at that threshold to get them).
+    Chosen on a rendered development clip (seed 8001) with the shipped weights (counting threshold
+    0.2): a high score of 0.45 rather than 0.2 raised IDF1 from 0.55 to 0.78 and MOTA from 0.39 to
+    0.68, since persistent false boxes (clothes on chairs, posters) mostly score low.
+    """
+    count = float(count_threshold)
+    high = min(0.9, max(count, count + 0.25))
+    return {"high_score": high, "low_score": max(0.05, min(high, count / 3.0)), "birth_score": high}

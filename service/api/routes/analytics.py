@@ -1,0 +1,93 @@
+"""``GET /api/v1/cameras/{id}/zones`` and ``.../{id}/lines``: each zone's count and dwell times,
+each counting line's in/out totals, as of the camera's latest detection pass."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from pydantic import BaseModel, ConfigDict, Field
+
+from service.api.deps import Camera
+from service.api.schemas import error_responses
+from service.types import SCHEMA_VERSION, iso_utc
+
+router = APIRouter(prefix="/api/v1/cameras", tags=["cameras"])
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ZoneDoc(_Model):
+    """One zone: the tracked people inside and how long they have been there."""
+
+    zone: str = Field(description="The zone's id from the configuration.")
+    count: int = Field(description="Confirmed tracks whose box centre is inside.")
+    mean_dwell_s: float = Field(description="Mean time inside of the people now inside, seconds (0: none).")
+    max_dwell_s: float = Field(description="Longest time inside of the people now inside, seconds.")
+    track_ids: list[int] = Field(description="Track ids of the people inside.")
+
+
+class ZonesDoc(_Model):
+    """The camera's zones (empty before the first pass or without zones)."""
+
+    v: int = SCHEMA_VERSION
+    camera: str
+    timestamp: str | None = Field(description="ISO 8601 UTC time of the pass (null before the first).")
+    frame: int | None = Field(description="Source frame index of the pass.")
+    zones: list[ZoneDoc]
+
+
+class CrossingDoc(_Model):
+    track_id: int = Field(description="The track that crossed.")
+    direction: str = Field(description="'in' or 'out'.")
+
+
+class LineDoc(_Model):
+    """One counting line: in/out totals and the crossings of the latest pass."""
+
+    line: str = Field(description="The line's id from the configuration.")
+    total_in: int = Field(alias="in", description="Crossings to the line's in side since the start.")
+    total_out: int = Field(alias="out", description="Crossings to the other side since the start.")
+    crossings: list[CrossingDoc] = Field(description="Crossings completed in the latest pass.")
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, serialize_by_alias=True)
+
+
+class LinesDoc(_Model):
+    """The camera's counting lines (empty before the first pass or without lines)."""
+
+    v: int = SCHEMA_VERSION
+    camera: str
+    timestamp: str | None = Field(description="ISO 8601 UTC time of the pass (null before the first).")
+    frame: int | None = Field(description="Source frame index of the pass.")
+    lines: list[LineDoc]
+
+
+@router.get(
+    "/{camera_id}/zones",
+    operation_id="get_zones",
+    response_model=ZonesDoc,
+    responses=error_responses(401, 404, 422),
+)
+async def get_zones(cam: Camera) -> ZonesDoc:
+    """Each zone's count of tracked people and their dwell times (mean and longest)."""
+    snap = cam.counts.latest
+    if snap is None:
+        return ZonesDoc(camera=cam.info.id, timestamp=None, frame=None, zones=[])
+    zones = [ZoneDoc.model_validate(z.to_json()) for z in snap.zones]
+    return ZonesDoc(camera=cam.info.id, timestamp=iso_utc(snap.timestamp), frame=snap.frame, zones=zones)
+
+
+@router.get(
+    "/{camera_id}/lines",
+    operation_id="get_lines",
+    response_model=LinesDoc,
+    responses=error_responses(401, 404, 422),
+)
+async def get_lines(cam: Camera) -> LinesDoc:
+    """Each counting line's in/out totals and the crossings of the latest pass."""
+    snap = cam.counts.latest
+    if snap is None:
+        return LinesDoc(camera=cam.info.id, timestamp=None, frame=None, lines=[])
+    lines = [LineDoc.model_validate(line.to_json()) for line in snap.lines]
+    return LinesDoc(camera=cam.info.id, timestamp=iso_utc(snap.timestamp), frame=snap.frame, lines=lines)

@@ -1,0 +1,110 @@
+"""Door lines (both directions, jitter on the line, going round its end) and zones (count, dwell)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from models.track import Line, LineCounter, Zone, ZoneCounter
+
+DOOR = Line("door", (100.0, 200.0), (300.0, 200.0), in_side="right")  # looking +x on screen: y > 200 is in
+
+
+def _walk(counter: LineCounter, ys: list[float], x: float = 200.0, tid: int = 1) -> list[str]:
+    out = []
+    for y in ys:
+        out += [c.direction for c in counter.update(np.array([tid]), np.array([[x, y]]))]
+    return out
+
+
+def test_in_side_follows_the_screen() -> None:
+    d = DOOR.signed_distance(np.array([[200.0, 250.0], [200.0, 150.0]]))
+    assert d[0] == pytest.approx(50.0) and d[1] == pytest.approx(-50.0)
+    left = Line("l", (100.0, 200.0), (300.0, 200.0), in_side="left")
+    assert left.signed_distance(np.array([[200.0, 250.0]]))[0] == pytest.approx(-50.0)
+
+
+def test_crossing_in_then_out() -> None:
+    counter = LineCounter(DOOR, hysteresis=5.0)
+    assert _walk(counter, [150, 170, 190, 210, 230, 250]) == ["in"]
+    assert _walk(counter, [230, 210, 190, 170]) == ["out"]
+    assert (counter.total_in, counter.total_out) == (1, 1)
+
+
+def test_jitter_on_the_line_never_counts_twice() -> None:
+    counter = LineCounter(DOOR, hysteresis=5.0)
+    rng = np.random.default_rng(0)
+    ys = [150.0, 180.0, *(200 + rng.uniform(-4.5, 4.5, 50)), 230.0, 260.0]
+    # the centre wanders back and forth over the line inside the dead band, then goes in
+    assert _walk(counter, ys) == ["in"]
+    # standing just inside with jitter larger than the band on the in side only: no more counts
+    assert _walk(counter, list(212 + rng.uniform(-6, 6, 40))) == []
+    assert (counter.total_in, counter.total_out) == (1, 0)
+
+
+def test_jitter_straddling_the_band_counts_each_real_pass_once() -> None:
+    counter = LineCounter(DOOR, hysteresis=5.0)
+    assert _walk(counter, [180, 196, 203, 197, 204, 198, 206, 220]) == ["in"]
+
+
+def test_min_frames_ignores_a_one_frame_jump_over_the_band() -> None:
+    counter = LineCounter(DOOR, hysteresis=5.0, min_frames=2)
+    assert _walk(counter, [180, 190, 215, 190, 185]) == []  # one frame on the in side: no count
+    assert _walk(counter, [215, 220]) == ["in"]  # two frames: counted once
+    assert (counter.total_in, counter.total_out) == (1, 0)
+
+
+def test_going_round_the_end_of_the_line_does_not_count() -> None:
+    counter = LineCounter(DOOR, hysteresis=5.0)
+    path = [(50.0, 150.0), (50.0, 200.0), (50.0, 250.0)]  # left of the segment's first point
+    out = []
+    for p in path:
+        out += counter.update(np.array([1]), np.array([p]))
+    assert out == [] and counter.total_in == 0
+
+
+def test_a_track_hidden_while_crossing_counts_when_seen_again() -> None:
+    counter = LineCounter(DOOR, hysteresis=5.0)
+    assert _walk(counter, [150, 170]) == []
+    for _ in range(5):
+        assert counter.update(np.zeros(0, dtype=np.int64), np.zeros((0, 2))) == []
+    assert _walk(counter, [240]) == ["in"]
+
+
+def test_two_people_at_once_and_crossing_records() -> None:
+    counter = LineCounter(DOOR, hysteresis=5.0)
+    counter.update(np.array([1, 2]), np.array([[150.0, 150.0], [250.0, 260.0]]))
+    crossings = counter.update(np.array([1, 2]), np.array([[150.0, 250.0], [250.0, 150.0]]), time_s=1.5)
+    assert sorted((c.track_id, c.direction) for c in crossings) == [(1, "in"), (2, "out")]
+    assert all(c.time_s == 1.5 and c.frame == 1 and c.line == "door" for c in crossings)
+
+
+def test_zero_length_line_is_refused() -> None:
+    with pytest.raises(ValueError, match="zero length"):
+        Line("x", (5.0, 5.0), (5.0, 5.0))
+
+
+def test_zone_count_and_dwell() -> None:
+    zone = ZoneCounter(Zone("desk", polygon=((0, 0), (100, 0), (100, 100), (0, 100))), exit_after_s=1.0)
+    state, ended = zone.update(np.array([1, 2]), np.array([[50.0, 50.0], [150.0, 50.0]]), time_s=0.0)
+    assert state.count == 1 and state.track_ids == (1,) and state.dwell_s == (0.0,)
+    state, _ = zone.update(np.array([1, 2]), np.array([[50.0, 50.0], [60.0, 50.0]]), time_s=2.0)
+    assert state.count == 2 and state.dwell_s == (2.0, 0.0)
+    assert state.mean_dwell_s == pytest.approx(1.0) and state.max_dwell_s == pytest.approx(2.0)
+    state, ended = zone.update(np.array([1, 2]), np.array([[50.0, 50.0], [160.0, 50.0]]), time_s=5.0)
+    assert state.count == 1 and [(v.track_id, v.duration_s) for v in ended] == [(2, 0.0)]
+    # track 1 disappears: still inside within exit_after_s, then its visit ends at the last sighting
+    state, ended = zone.update(np.zeros(0), np.zeros((0, 2)), time_s=5.5)
+    assert state.count == 1 and ended == []
+    state, ended = zone.update(np.zeros(0), np.zeros((0, 2)), time_s=6.5)
+    assert state.count == 0 and [(v.track_id, v.enter_s, v.exit_s) for v in ended] == [(1, 0.0, 5.0)]
+    assert [v.duration_s for v in zone.visits] == [0.0, 5.0]
+
+
+def test_circle_zone_and_bad_zones() -> None:
+    zone = Zone("c", circle=(100.0, 100.0, 50.0))
+    assert zone.contains(np.array([[100.0, 140.0], [100.0, 160.0]])).tolist() == [True, False]
+    with pytest.raises(ValueError, match="exactly one"):
+        Zone("z")
+    with pytest.raises(ValueError, match="3 points"):
+        Zone("z", polygon=((0.0, 0.0), (1.0, 1.0)))

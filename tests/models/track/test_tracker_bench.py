@@ -1,0 +1,19 @@
+"""``occupancy bench tracker`` runs through the CLI registry and reports its figures (no timing asserted)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from service.cli import main
+
+
+def test_tracker_bench_reports_json(capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["bench", "tracker", "--people", "20", "--frames", "30", "--runs", "1", "--size", "1024", "--json"]
+    assert main(args) == 0
+    doc = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert doc["people"] == 20 and doc["frames"] == 30
+    assert doc["tracker_ms_per_frame"] > 0 and doc["line_and_zone_ms_per_frame"] > 0
+    # steady walkers with 5% dropped boxes and low-score false boxes: about one id per person
+    assert 20 <= doc["track_ids_issued"] <= 24
