@@ -1,7 +1,9 @@
 // The dashboard ("/"): a card per camera (people: the smoothed count rounded, the number burned
-// into the video; the raw count of the latest pass; state, thumbnail, last hour) and the building
-// total. Live updates come from each camera's events WebSocket (CameraFeed),
-// with HTTP polling while a socket is down.
+// into the video; the raw count of the latest pass; state, thumbnail, last hour; the camera's zones
+// and counting lines when it has any) and the building total. Live updates come from each camera's
+// events WebSocket (CameraFeed), with HTTP polling while a socket is down; zones and lines come
+// with the events (`zones`, `lines` messages), fetched at the start, every 30 s while the socket is
+// up (a camera without any sends none) and every 2 s while it is down.
 
 import { ApiError, apiUrl, cameraPath, getJson, peopleCount } from "./api.js";
 import { CountChart } from "./chart.js";
@@ -10,6 +12,8 @@ import { CameraFeed } from "./events.js";
 const THUMB_MS = 2000;
 const HISTORY_RELOAD_MS = 5 * 60 * 1000;
 const HISTORY_STEP_S = 60;
+const ANALYTICS_MS = 2000;
+const ANALYTICS_LIVE_MS = 30000;
 
 const grid = document.getElementById("cameras");
 const totalEl = document.querySelector("[data-total]");
@@ -19,6 +23,40 @@ const cards = new Map();
 
 function fmtCount(value) {
   return value === null || value === undefined ? "–" : String(Math.round(value));
+}
+
+/** A dwell time in seconds, short: "42 s", "7 min", "1.5 h". */
+function fmtDwell(seconds) {
+  if (typeof seconds !== "number" || !Number.isFinite(seconds)) return "–";
+  if (seconds < 60) return `${Math.round(seconds)} s`;
+  if (seconds < 3600) return `${Math.round(seconds / 60)} min`;
+  return `${(seconds / 3600).toFixed(1)} h`;
+}
+
+/**
+ * A row of a `<dl>`: the name, then labelled figures, each `[label, value, data-attribute name]`;
+ * a label ending in ":" goes before its value, without the colon ("mean 12 s"), others after
+ * it ("3 inside").
+ */
+function figureRow(kind, name, figures) {
+  const row = document.createElement("div");
+  row.className = "figure-row";
+  row.dataset[kind] = name;
+  const title = document.createElement("dt");
+  title.className = "figure-name";
+  title.textContent = name;
+  row.append(title);
+  for (const [label, value, key] of figures) {
+    const dd = document.createElement("dd");
+    dd.className = "figure";
+    const b = document.createElement("b");
+    b.textContent = value;
+    b.dataset[key] = "";
+    if (label.endsWith(":")) dd.append(`${label.slice(0, -1)} `, b);
+    else dd.append(b, ` ${label}`);
+    row.append(dd);
+  }
+  return row;
 }
 
 function updateTotal() {
@@ -82,6 +120,8 @@ class Card {
             <span class="raw" title="boxes counted in the latest detection pass">raw <b></b></span>
           </span>
         </div>
+        <dl class="figures zones" aria-label="Zones" hidden></dl>
+        <dl class="figures lines" aria-label="Counting lines" hidden></dl>
         <canvas class="chart" aria-label="Count over the last hour" role="img"></canvas>
         <p class="stream-links" hidden></p>
       </div>`;
@@ -94,6 +134,13 @@ class Card {
     this.stateEl = el.querySelector(".state");
     this.stateEl.dataset.stateFor = cam.id;
     this.img = el.querySelector("img");
+    this.zonesEl = el.querySelector(".zones");
+    this.zonesEl.dataset.zonesFor = cam.id;
+    this.linesEl = el.querySelector(".lines");
+    this.linesEl.dataset.linesFor = cam.id;
+    this.analyticsTimer = 0;
+    this.analyticsAt = 0;
+    this.analyticsBusy = false;
     this.el = el;
     this.showStreams(streams);
     this.chart = new CountChart(el.querySelector("canvas"), { stepS: HISTORY_STEP_S });
@@ -108,6 +155,8 @@ class Card {
         if (typeof m.count === "number") this.chart.addLive(Date.parse(m.timestamp) / 1000 || Date.now() / 1000, m.count);
       },
       onStatus: (m) => this.setState(m.state),
+      onZones: (m) => this.showZones(m.zones || []),
+      onLines: (m) => this.showLines(m.lines || []),
       onLink: (link) => {
         this.link = link;
         this.setState(this.state);
@@ -144,6 +193,58 @@ class Card {
     this.feed.start();
     this.refreshThumb();
     this.loadHistory();
+    this.loadAnalytics();
+  }
+
+  /**
+   * Fetch the zones and lines routes: at once, then every 2 s while the events socket is down and
+   * every 30 s while it is up (it carries them). Each block is hidden while the camera has none.
+   */
+  async loadAnalytics({ force = true } = {}) {
+    if (this.analyticsBusy) return; // the fetch under way schedules the next one
+    clearTimeout(this.analyticsTimer);
+    this.analyticsTimer = 0;
+    const due = force || this.link !== "live" || Date.now() - this.analyticsAt >= ANALYTICS_LIVE_MS;
+    if (!document.hidden && due) {
+      this.analyticsAt = Date.now();
+      this.analyticsBusy = true;
+      const [zones, lines] = await Promise.allSettled([
+        getJson(cameraPath(this.id, "zones")),
+        getJson(cameraPath(this.id, "lines")),
+      ]);
+      this.analyticsBusy = false;
+      if (zones.status === "fulfilled") this.showZones(zones.value.zones || []);
+      if (lines.status === "fulfilled") this.showLines(lines.value.lines || []);
+      if (zones.status === "fulfilled" && lines.status === "fulfilled") this.el.dataset.figures = "loaded";
+    }
+    this.analyticsTimer = setTimeout(() => this.loadAnalytics({ force: false }), ANALYTICS_MS);
+  }
+
+  /** Per zone: the people inside, and their mean and longest dwell times. */
+  showZones(zones) {
+    this.showRows(this.zonesEl, zones, (z) =>
+      figureRow("zone", z.zone, [
+        ["inside", String(z.count), "zoneCount"],
+        ["mean:", fmtDwell(z.mean_dwell_s), "zoneMean"],
+        ["longest:", fmtDwell(z.max_dwell_s), "zoneMax"],
+      ]),
+    );
+  }
+
+  /** Per counting line: the in and out totals since the start. */
+  showLines(lines) {
+    this.showRows(this.linesEl, lines, (l) =>
+      figureRow("line", l.line, [
+        ["in", String(l.in), "lineIn"],
+        ["out", String(l.out), "lineOut"],
+      ]),
+    );
+  }
+
+  /** One row per item in `box`, which is hidden when there are none. */
+  showRows(box, items, row) {
+    box.replaceChildren(...items.map(row));
+    box.hidden = !items.length;
   }
 
   /** Big: the smoothed count rounded (the number in the video, summed in the total); small: raw. */
@@ -222,11 +323,11 @@ async function main() {
   setInterval(() => cards.forEach((c) => c.loadHistory()), HISTORY_RELOAD_MS);
   setInterval(() => cards.forEach((c) => c.chart.draw()), 30000); // the window slides
   document.addEventListener("visibilitychange", () => {
-    if (!document.hidden) cards.forEach((c) => c.refreshThumb());
+    if (!document.hidden) cards.forEach((c) => (c.refreshThumb(), c.loadAnalytics()));
   });
   window.addEventListener("occupancy-token", async () => {
     const again = await streamTemplates();
-    cards.forEach((c) => (c.refreshThumb(), c.loadHistory(), c.showStreams(again)));
+    cards.forEach((c) => (c.refreshThumb(), c.loadHistory(), c.loadAnalytics(), c.showStreams(again)));
   });
 }
 

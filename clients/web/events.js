@@ -1,7 +1,9 @@
 // Live counts and states of one camera: the events WebSocket, with polling while it is down.
 //
 // Callbacks: onCount({count, smoothed, timestamp, frame}), onStatus({state, detail}), onLink(state)
-// where state is "live" (WebSocket open), "polling" (WebSocket down, HTTP answers) or "offline".
+// where state is "live" (WebSocket open), "polling" (WebSocket down, HTTP answers) or "offline";
+// onZones(doc) and onLines(doc) with the `zones` and `lines` messages of a camera that has zones or
+// counting lines (the documents of GET .../zones and .../lines; the WebSocket only).
 
 import {
   CLOSE_TRY_AGAIN,
@@ -17,9 +19,14 @@ import {
 const POLL_MS = 2000;
 
 export class CameraFeed {
-  constructor(id, { onCount = () => {}, onStatus = () => {}, onLink = () => {} } = {}) {
+  constructor(
+    id,
+    { onCount = () => {}, onStatus = () => {}, onLink = () => {}, onZones = () => {}, onLines = () => {} } = {},
+  ) {
     this.id = id;
     this.onCount = onCount;
+    this.onZones = onZones;
+    this.onLines = onLines;
     this.onStatus = onStatus;
     this.onLink = onLink;
     this.ws = null;
@@ -97,6 +104,8 @@ export class CameraFeed {
       }
       if (msg.type === "count") this.onCount(msg);
       else if (msg.type === "status") this.onStatus(msg);
+      else if (msg.type === "zones") this.onZones(msg);
+      else if (msg.type === "lines") this.onLines(msg);
     };
     ws.onclose = (event) => {
       if (this.ws !== ws) return;

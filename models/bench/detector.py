@@ -26,6 +26,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from models.bench.options import add_json, add_runs
+
 REAL_FRAME = Path(__file__).resolve().parents[3] / "shared" / "data" / "real" / "Lunch2_000001.jpg"
 
 
@@ -35,11 +37,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--input-size", type=int, default=608, help="network input size")
     parser.add_argument("--backend", choices=("torch", "onnxruntime"), default="torch")
     parser.add_argument("--weights", help="weights file; default: random-init weights (fine for timing)")
-    parser.add_argument("--runs", type=int, default=10, help="timed runs (median reported)")
+    add_runs(parser, 10, "timed runs (median reported)")
     parser.add_argument("--threads", type=int, default=2, help="torch/ONNX Runtime intra-op threads")
     parser.add_argument("--no-reference", action="store_true", help="skip the reference network")
     parser.add_argument("--teacher", action="store_true", help="also time the COCO rotate-and-detect teacher")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json(parser)
 
 
 def _reference_network() -> Any:

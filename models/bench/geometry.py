@@ -27,12 +27,14 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from models.bench.options import add_json, add_runs
+
 IMAGE_SIZE = 2048
 ONMS_THRESHOLD = 0.45
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--runs", type=int, default=5, help="timed runs per measurement (median; default 5)")
+    add_runs(parser, 5, "timed runs per measurement (median; default 5)")
     parser.add_argument(
         "--baseline-runs", type=int, default=3, help="timed runs of the shapely loops (default 3)"
     )
@@ -40,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)"
     )
-    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    add_json(parser, last_line=True)
 
 
 def _median_seconds(fn: Callable[[], object], runs: int) -> tuple[float, float]:

@@ -16,14 +16,16 @@ import statistics
 import time
 from typing import Any
 
+from models.bench.options import add_json, add_runs
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", type=int, default=608, help="image side in pixels (default 608)")
     parser.add_argument("--frames", type=int, default=12, help="frames per timed run (default 12)")
-    parser.add_argument("--runs", type=int, default=3, help="timed runs (median; default 3)")
+    add_runs(parser, 3, "timed runs (median; default 3)")
     parser.add_argument("--people", type=str, default="1-15", help="people per scene MIN-MAX (default 1-15)")
     parser.add_argument("--seed", type=int, default=0, help="random seed")
-    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    add_json(parser, last_line=True)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -19,15 +19,17 @@ from typing import Any
 
 import numpy as np
 
+from models.bench.options import add_json, add_runs
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--people", type=int, default=50, help="people in view (default 50)")
     parser.add_argument("--frames", type=int, default=200, help="frames per run (default 200)")
-    parser.add_argument("--runs", type=int, default=5, help="runs (median; default 5)")
+    add_runs(parser, 5, "runs (median; default 5)")
     parser.add_argument("--size", type=int, default=2048, help="image side in pixels (default 2048)")
     parser.add_argument("--seed", type=int, default=0, help="random seed")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: one core)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    add_json(parser, last_line=True)
 
 
 def _clip(

@@ -15,6 +15,8 @@ import statistics
 import time
 from typing import Any
 
+from models.bench.options import add_json
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--variant", default="sarm-mobilenetv2", help="network variant")
@@ -25,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--freeze", type=int, default=4, help="blocks frozen in the third setting (default 4)"
     )
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    add_json(parser, last_line=True)
 
 
 def _batch(size: int, batch: int, seed: int = 0) -> tuple[Any, list[Any]]:

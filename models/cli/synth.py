@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import re
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 LIGHTINGS = ("normal", "dim", "ir", "dark", "mixed")
 STYLES = ("meeting", "office", "lounge", "cafeteria", "hall")
@@ -40,24 +42,29 @@ def parse_rooms(text: str) -> tuple[str, ...]:
     return rooms
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a number of at least 1, got {text!r}")
-    return value
+_N = TypeVar("_N", int, float)
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0 or value > 1000:
-        raise argparse.ArgumentTypeError(f"expected a positive number up to 1000, got {text!r}")
-    return value
+def _checked(
+    parse: Callable[[str], _N], what: str, ok: Callable[[_N], bool], bound: str
+) -> Callable[[str], _N]:
+    """An argparse ``type``: ``parse(text)`` ("expected ``what``" when it fails), kept when ``ok``
+    ("expected ``bound``" when not)."""
+
+    def check(text: str) -> _N:
+        try:
+            value = parse(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"expected {bound}, got {text!r}")
+        return value
+
+    return check
+
+
+_positive_int = _checked(int, "a whole number", lambda v: v >= 1, "a number of at least 1")
+_positive_float = _checked(float, "a number", lambda v: 0 < v <= 1000, "a positive number up to 1000")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

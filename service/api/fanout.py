@@ -20,7 +20,7 @@ from clients import wire
 from service.api import fmp4
 from service.api.inbox import LoopInbox
 from service.hub import CameraHub, Unsubscribe
-from service.types import CameraStatus, CountSnapshot, VideoFormat, VideoSample
+from service.types import SCHEMA_VERSION, CameraStatus, CountSnapshot, VideoFormat, VideoSample, iso_utc
 
 Message = str | bytes
 
@@ -261,6 +261,23 @@ def count_message(snap: CountSnapshot, detections: bool) -> str:
     return json.dumps(doc)
 
 
+def figures_messages(snap: CountSnapshot) -> list[str]:
+    """The ``zones`` and ``lines`` messages of a pass (the documents of ``GET .../zones`` and
+    ``.../lines`` with a ``type``); none for a camera without zones or lines."""
+    head = {
+        "v": SCHEMA_VERSION,
+        "camera": snap.camera,
+        "timestamp": iso_utc(snap.timestamp),
+        "frame": snap.frame,
+    }
+    texts = []
+    if snap.zones:
+        texts.append(json.dumps({"type": "zones", **head, "zones": [z.to_json() for z in snap.zones]}))
+    if snap.lines:
+        texts.append(json.dumps({"type": "lines", **head, "lines": [line.to_json() for line in snap.lines]}))
+    return texts
+
+
 def status_message(status: CameraStatus) -> str:
     return json.dumps({"type": "status", **status.to_json()})
 
@@ -280,6 +297,8 @@ class EventsFanout:
             client.offer(status_message(status))
         if (snap := self.camera.counts.latest) is not None:
             client.offer(count_message(snap, client.detections))
+            for text in figures_messages(snap):
+                client.offer(text)
         self.clients.add(client)
         if not self._unsubscribe:
             self._unsubscribe = [
@@ -309,3 +328,6 @@ class EventsFanout:
                 else:
                     lite = lite or count_message(item, False)
                     client.offer(lite)
+            for text in figures_messages(item):
+                for client in self.clients:
+                    client.offer(text)

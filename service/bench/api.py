@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from models.bench.options import add_json, add_runs
 from service.hub import Hub
 from service.synthetic_feed import SyntheticFeed, synthetic_hub
 
@@ -30,14 +31,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pollers", type=int, default=50, help="clients polling GET /count at --poll-hz")
     parser.add_argument("--poll-hz", type=float, default=10.0, help="requests per second per poller")
     parser.add_argument("--seconds", type=float, default=8.0, help="length of each measured phase")
-    parser.add_argument("--runs", type=int, default=3, help="baseline/loaded phase pairs (medians reported)")
+    add_runs(parser, 3, "baseline/loaded phase pairs (medians reported)")
     parser.add_argument(
         "--synthetic",
         action="store_true",
         help="feed the hub from an encoder thread instead of running the real daemon",
     )
     parser.add_argument("--weights", default=None, help="detector weights for the daemon (default: shipped)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json(parser)
 
 
 class _Target:

@@ -20,6 +20,8 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
+from models.bench.options import add_json
+
 SIZE = 2048
 FPS = 15
 
@@ -38,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frame-nice", type=int, default=5, help="frame_path_nice (default 5; 0: off)")
     parser.add_argument("--detect-hz", type=float, help="cap detection passes per second per camera")
     parser.add_argument("--sample-s", type=float, default=10.0, help="CPU/RSS sampling period (default 10 s)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json(parser)
 
 
 def make_source(path: Path, seconds: float = 4.0) -> Path:

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from models.bench.options import add_json, add_runs
 from service.hub import Hub
 from service.types import CameraInfo, CameraState, CameraStatus
 
@@ -50,7 +51,7 @@ WARMUP_FRAMES = 30
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=12.0, help="length of each measured phase")
-    parser.add_argument("--runs", type=int, default=2, help="baseline/loaded phase pairs (medians reported)")
+    add_runs(parser, 2, "baseline/loaded phase pairs (medians reported)")
     parser.add_argument("--rtsp-clients", type=int, default=5, help="RTSP clients in the loaded phase")
     parser.add_argument("--hls-clients", type=int, default=5, help="HLS clients in the loaded phase")
     parser.add_argument("--segment-s", type=float, default=1.0, help="hls.segment_s")
@@ -59,7 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=float, default=15.0, help="frame rate of the delay feed")
     parser.add_argument("--skip-rates", action="store_true", help="only the delay measurement")
     parser.add_argument("--weights", default=None, help="detector weights for the daemon (default: shipped)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json(parser)
 
 
 # ------------------------------------------------------------------------------------- the code

@@ -16,6 +16,7 @@ import time
 
 import zenoh
 
+from models.bench.options import add_json
 from service.config.model import ZenohConfig
 from service.hub import Hub
 from service.publishers.zenoh import ZenohPublisher
@@ -122,7 +123,7 @@ def latency(via_router: bool, n: int = 200) -> tuple[float, float]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json(parser)
 
 
 def run(args: argparse.Namespace) -> int:

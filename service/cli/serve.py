@@ -12,30 +12,26 @@ if TYPE_CHECKING:
     from service.config.model import DaemonConfig
 
 
+def _repeatable(parser: argparse.ArgumentParser, flag: str, metavar: str, help: str) -> None:
+    """An option that may be given more than once; its values in order (none given: ``[]``)."""
+    parser.add_argument(flag, action="append", default=[], metavar=metavar, help=help)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--config", metavar="FILE", help="YAML configuration file (see deploy/config.example.yaml)"
     )
-    parser.add_argument(
+    _repeatable(
+        parser,
         "--source",
-        action="append",
-        default=[],
-        metavar="URL_OR_PATH",
-        help="a camera (rtsp://, http(s)://, file, image folder or glob, /dev/videoN); repeat for more; "
+        "URL_OR_PATH",
+        "a camera (rtsp://, http(s)://, file, image folder or glob, /dev/videoN); repeat for more; "
         "replaces the file's cameras, named cam0, cam1, ...",
     )
     parser.add_argument("--loop", action="store_true", help="play files and image sequences in a loop")
     parser.add_argument("--http", metavar="HOST:PORT", help="bind the HTTP API here (port 0: any free port)")
-    parser.add_argument(
-        "--zenoh-listen",
-        action="append",
-        default=[],
-        metavar="ENDPOINT",
-        help="e.g. tls/0.0.0.0:7447; none given: loopback only",
-    )
-    parser.add_argument(
-        "--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/router:7447"
-    )
+    _repeatable(parser, "--zenoh-listen", "ENDPOINT", "e.g. tls/0.0.0.0:7447; none given: loopback only")
+    _repeatable(parser, "--zenoh-connect", "ENDPOINT", "e.g. tcp/router:7447")
     parser.add_argument(
         "--rtsp",
         metavar="HOST:PORT",

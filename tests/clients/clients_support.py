@@ -126,12 +126,20 @@ class Daemons:
         cameras: tuple[str, ...] = ("cam0",),
         zenoh_connect: list[str] | None = None,
         detect_hz: float | None = 6.0,
+        analytics: dict[str, dict[str, Any]] | None = None,
     ) -> Any:
+        """``analytics`` maps a camera id to extra camera settings (its ``zones`` and ``lines``)."""
         from service.app import Daemon
         from service.config.model import CameraConfig, DaemonConfig
 
+        extra = analytics or {}
         config = DaemonConfig(
-            cameras=[CameraConfig(id=c, source=str(self.clip), loop=True) for c in cameras],
+            cameras=[
+                CameraConfig.model_validate(
+                    {"id": c, "source": str(self.clip), "loop": True, **extra.get(c, {})}
+                )
+                for c in cameras
+            ],
             data_dir=self.data_dir,
         )
         config.model.weights = self.weights

@@ -23,7 +23,8 @@ PLAYER = "document.querySelector('occupancy-video')"
 def new_page(browser: Any) -> Iterator[Any]:
     contexts: list[Any] = []
 
-    def make(viewport: dict[str, Any] = PHONE, init_script: str | None = None) -> Any:
+    def make(viewport: dict[str, Any] = PHONE, init_script: str | None = None, url: str | None = None) -> Any:
+        """A page in a new context with ``viewport`` (at ``url`` when given); its errors in ``page.errors``."""
         context = browser.new_context(**viewport)
         if init_script:
             context.add_init_script(init_script)
@@ -31,6 +32,8 @@ def new_page(browser: Any) -> Iterator[Any]:
         page = context.new_page()
         page.errors = []
         page.on("pageerror", lambda err: page.errors.append(str(err)))
+        if url is not None:
+            page.goto(url)
         return page
 
     yield make
@@ -68,8 +71,7 @@ def test_mse_plays_h264_in_this_chromium(new_page: Any) -> None:
 def test_dashboard_shows_live_counts_that_change(
     name: str, new_page: Any, module_daemon: Any, artifacts: Path
 ) -> None:
-    page = new_page(VIEWPORTS[name])
-    page.goto(f"http://127.0.0.1:{module_daemon.http_port}/")
+    page = new_page(VIEWPORTS[name], url=f"http://127.0.0.1:{module_daemon.http_port}/")
     count = page.locator('[data-count-for="cam0"]')
     count.wait_for()
     values = poll(
@@ -115,8 +117,7 @@ def test_wall_display_total_is_the_sum_of_the_cards(
 def test_viewer_plays_the_stream_near_the_live_edge(
     name: str, new_page: Any, module_daemon: Any, artifacts: Path
 ) -> None:
-    page = new_page(VIEWPORTS[name])
-    page.goto(f"http://127.0.0.1:{module_daemon.http_port}/view/cam0")
+    page = new_page(VIEWPORTS[name], url=f"http://127.0.0.1:{module_daemon.http_port}/view/cam0")
     state = poll(page, f"{PLAYER}.state", lambda v: v[-1] == "playing", 15)
     assert state[-1] == "playing", state[-3:]
     width = poll(page, f"{PLAYER}.video.videoWidth", lambda v: v[-1] > 0, 5)

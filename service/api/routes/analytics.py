@@ -3,14 +3,18 @@ each counting line's in/out totals, as of the camera's latest detection pass."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any, TypeVar
+
 from fastapi import APIRouter
 from pydantic import BaseModel, ConfigDict, Field
 
 from service.api.deps import Camera
 from service.api.schemas import error_responses
-from service.types import SCHEMA_VERSION, iso_utc
+from service.types import SCHEMA_VERSION, CountSnapshot, iso_utc
 
 router = APIRouter(prefix="/api/v1/cameras", tags=["cameras"])
+_Route = TypeVar("_Route", bound=Callable[..., Any])
 
 
 class _Model(BaseModel):
@@ -27,13 +31,18 @@ class ZoneDoc(_Model):
     track_ids: list[int] = Field(description="Track ids of the people inside.")
 
 
-class ZonesDoc(_Model):
-    """The camera's zones (empty before the first pass or without zones)."""
+class _PassDoc(_Model):
+    """The fields of a camera's latest detection pass that the zones and lines documents share."""
 
     v: int = SCHEMA_VERSION
     camera: str
     timestamp: str | None = Field(description="ISO 8601 UTC time of the pass (null before the first).")
     frame: int | None = Field(description="Source frame index of the pass.")
+
+
+class ZonesDoc(_PassDoc):
+    """The camera's zones (empty before the first pass or without zones)."""
+
     zones: list[ZoneDoc]
 
 
@@ -53,41 +62,38 @@ class LineDoc(_Model):
     model_config = ConfigDict(extra="forbid", populate_by_name=True, serialize_by_alias=True)
 
 
-class LinesDoc(_Model):
+class LinesDoc(_PassDoc):
     """The camera's counting lines (empty before the first pass or without lines)."""
 
-    v: int = SCHEMA_VERSION
-    camera: str
-    timestamp: str | None = Field(description="ISO 8601 UTC time of the pass (null before the first).")
-    frame: int | None = Field(description="Source frame index of the pass.")
     lines: list[LineDoc]
 
 
-@router.get(
-    "/{camera_id}/zones",
-    operation_id="get_zones",
-    response_model=ZonesDoc,
-    responses=error_responses(401, 404, 422),
-)
+def _timestamp(snap: CountSnapshot | None) -> str | None:
+    return None if snap is None else iso_utc(snap.timestamp)
+
+
+def _frame(snap: CountSnapshot | None) -> int | None:
+    return None if snap is None else snap.frame
+
+
+def _get(path: str, operation_id: str, model: type[BaseModel]) -> Callable[[_Route], _Route]:
+    """``GET /api/v1/cameras{path}`` answering ``model``, with the camera routes' error responses."""
+    return router.get(
+        path, operation_id=operation_id, response_model=model, responses=error_responses(401, 404, 422)
+    )
+
+
+@_get("/{camera_id}/zones", "get_zones", ZonesDoc)
 async def get_zones(cam: Camera) -> ZonesDoc:
     """Each zone's count of tracked people and their dwell times (mean and longest)."""
     snap = cam.counts.latest
-    if snap is None:
-        return ZonesDoc(camera=cam.info.id, timestamp=None, frame=None, zones=[])
-    zones = [ZoneDoc.model_validate(z.to_json()) for z in snap.zones]
-    return ZonesDoc(camera=cam.info.id, timestamp=iso_utc(snap.timestamp), frame=snap.frame, zones=zones)
+    zones = [ZoneDoc.model_validate(z.to_json()) for z in snap.zones] if snap is not None else []
+    return ZonesDoc(camera=cam.info.id, timestamp=_timestamp(snap), frame=_frame(snap), zones=zones)
 
 
-@router.get(
-    "/{camera_id}/lines",
-    operation_id="get_lines",
-    response_model=LinesDoc,
-    responses=error_responses(401, 404, 422),
-)
+@_get("/{camera_id}/lines", "get_lines", LinesDoc)
 async def get_lines(cam: Camera) -> LinesDoc:
     """Each counting line's in/out totals and the crossings of the latest pass."""
     snap = cam.counts.latest
-    if snap is None:
-        return LinesDoc(camera=cam.info.id, timestamp=None, frame=None, lines=[])
-    lines = [LineDoc.model_validate(line.to_json()) for line in snap.lines]
-    return LinesDoc(camera=cam.info.id, timestamp=iso_utc(snap.timestamp), frame=snap.frame, lines=lines)
+    lines = [LineDoc.model_validate(line.to_json()) for line in snap.lines] if snap is not None else []
+    return LinesDoc(camera=cam.info.id, timestamp=_timestamp(snap), frame=_frame(snap), lines=lines)

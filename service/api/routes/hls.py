@@ -10,7 +10,8 @@ native players (Safari, smart TVs) cannot set headers.
 
 from __future__ import annotations
 
-from typing import Annotated
+from collections.abc import Callable
+from typing import Annotated, Any, TypeVar
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
@@ -21,6 +22,7 @@ from service.api.hls import INIT_TYPE, PLAYLIST_TYPE, SEGMENT_TYPE, HlsSegmenter
 from service.api.schemas import error_responses
 
 router = APIRouter(prefix="/api/v1/cameras", tags=["media"])
+_Route = TypeVar("_Route", bound=Callable[..., Any])
 
 FIRST_SEGMENT_GRACE_S = 10.0
 """The first playlist request of a camera waits this long (plus two segment lengths) for a segment."""
@@ -32,8 +34,24 @@ def _segmenter(cam: Camera, ctx: Context) -> HlsSegmenter:
     return ctx.hls(cam)
 
 
-def _gone(what: str) -> ApiError:
-    return ApiError(404, "segment_gone", f"{what} is not (or no longer) in the playlist")
+def _kept(data: bytes | None, what: str, media_type: str) -> Response:
+    """``data`` as a cacheable media response; 404 ``segment_gone`` when it is not (or no longer) kept."""
+    if data is None:
+        raise ApiError(404, "segment_gone", f"{what} is not (or no longer) in the playlist")
+    return Response(data, media_type=media_type, headers={"Cache-Control": "max-age=60"})
+
+
+def _media_get(path: str, operation_id: str, media_type: str, description: str) -> Callable[[_Route], _Route]:
+    """``GET`` of one HLS media file (init, segment or part), with the camera routes' error responses."""
+    return router.get(
+        path,
+        operation_id=operation_id,
+        response_class=Response,
+        responses={
+            **error_responses(401, 404, 422),
+            200: {"content": {media_type: {}}, "description": description},
+        },
+    )
 
 
 @router.get(
@@ -92,14 +110,11 @@ async def get_hls_playlist(
     )
 
 
-@router.get(
+@_media_get(
     "/{camera_id}/hls/part-{sequence}.{index}.m4s",
-    operation_id="get_hls_part",
-    response_class=Response,
-    responses={
-        **error_responses(401, 404, 422),
-        200: {"content": {SEGMENT_TYPE: {}}, "description": "One LL-HLS partial segment."},
-    },
+    "get_hls_part",
+    SEGMENT_TYPE,
+    "One LL-HLS partial segment.",
 )
 async def get_hls_part(cam: Camera, ctx: Context, sequence: int, index: int) -> Response:
     """Partial segment ``index`` of segment ``sequence`` (LL-HLS).
@@ -116,40 +131,24 @@ async def get_hls_part(cam: Camera, ctx: Context, sequence: int, index: int) -> 
 
         await segmenter.wait_until(ready, 3.0 * segmenter.target_duration)
         part = segmenter.part(sequence, index)
-    if part is None:
-        raise _gone(f"part {sequence}.{index}")
-    return Response(part.data, media_type=SEGMENT_TYPE, headers={"Cache-Control": "max-age=60"})
+    return _kept(None if part is None else part.data, f"part {sequence}.{index}", SEGMENT_TYPE)
 
 
-@router.get(
-    "/{camera_id}/hls/init-{epoch}.mp4",
-    operation_id="get_hls_init",
-    response_class=Response,
-    responses={
-        **error_responses(401, 404, 422),
-        200: {"content": {INIT_TYPE: {}}, "description": "ftyp+moov of the segments of this epoch."},
-    },
+@_media_get(
+    "/{camera_id}/hls/init-{epoch}.mp4", "get_hls_init", INIT_TYPE, "ftyp+moov of the segments of this epoch."
 )
 async def get_hls_init(cam: Camera, ctx: Context, epoch: int) -> Response:
     """The init segment (``EXT-X-MAP``) for the segments of ``epoch`` (a new one per SPS/PPS)."""
-    data = _segmenter(cam, ctx).init(epoch)
-    if data is None:
-        raise _gone(f"init segment {epoch}")
-    return Response(data, media_type=INIT_TYPE, headers={"Cache-Control": "max-age=60"})
+    return _kept(_segmenter(cam, ctx).init(epoch), f"init segment {epoch}", INIT_TYPE)
 
 
-@router.get(
+@_media_get(
     "/{camera_id}/hls/seg-{sequence}.m4s",
-    operation_id="get_hls_segment",
-    response_class=Response,
-    responses={
-        **error_responses(401, 404, 422),
-        200: {"content": {SEGMENT_TYPE: {}}, "description": "One media segment (moof+mdat per frame)."},
-    },
+    "get_hls_segment",
+    SEGMENT_TYPE,
+    "One media segment (moof+mdat per frame).",
 )
 async def get_hls_segment(cam: Camera, ctx: Context, sequence: int) -> Response:
     """Media segment ``sequence`` (its ``EXT-X-MEDIA-SEQUENCE`` number); 404 once it left the window."""
     seg = _segmenter(cam, ctx).segment(sequence)
-    if seg is None:
-        raise _gone(f"segment {sequence}")
-    return Response(seg.data, media_type=SEGMENT_TYPE, headers={"Cache-Control": "max-age=60"})
+    return _kept(None if seg is None else seg.data, f"segment {sequence}", SEGMENT_TYPE)

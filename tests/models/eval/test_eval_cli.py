@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_args import flags
 
 from models.data.formats import DetectionRecord, load_dataset, write_detections
 from models.eval.evaluate import SUMMARY_KEYS
@@ -58,18 +59,7 @@ def test_table_and_plot(
     real_gt_path: Path, real_dt: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     plot = tmp_path / "pr.png"
-    argv = [
-        "eval",
-        "--gt",
-        str(real_gt_path),
-        "--dt",
-        str(real_dt),
-        "--conf",
-        "0.05",
-        "--plot",
-        str(plot),
-        "--per-image",
-    ]
+    argv = ["eval", *flags(gt=real_gt_path, dt=real_dt, conf="0.05", plot=plot, per_image=True)]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "AP50" in out and "ytb_000001" in out and "conf 0.05" in out

@@ -12,7 +12,9 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "teacher"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))  # cli_args
 
+from cli_args import flags
 from teacher_support import person_in_fisheye
 
 from models.train.adapt import distinct_frames, split_holdout
@@ -64,25 +66,8 @@ def test_adapt_end_to_end_writes_weights_with_the_adaptation_recorded(
     camera: Path, tiny_init: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "site.pt"
-    argv = [
-        "adapt",
-        "--source",
-        str(camera),
-        "--out",
-        str(out),
-        "--weights",
-        str(tiny_init),
-        "--minutes",
-        "0.05",
-        "--threads",
-        "1",
-        "--holdout",
-        "0.25",
-        "--work",
-        str(tmp_path / "work"),
-        "--no-progress",
-        "--json",
-    ]
+    options = flags(source=camera, out=out, weights=tiny_init, minutes="0.05", threads="1", holdout="0.25")
+    argv = ["adapt", *options, *flags(work=tmp_path / "work", no_progress=True, json=True)]
     assert main(argv) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["frames"] == 8 and summary["skipped_duplicates"] == 8 and summary["holdout_frames"] == 2

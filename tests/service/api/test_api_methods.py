@@ -27,8 +27,12 @@ def test_head_answers_like_get_without_a_body_on_the_same_connection(live: Live)
             assert get.status_code == head.status_code == 200, path
             assert head.content == b"", path
             assert head.headers["content-type"] == get.headers["content-type"], path
-            if path != "/api/v1/health":  # the health body carries the uptime: its length may change
+            if (
+                path == "/openapi.json"
+            ):  # live documents (uptime, fps, counts) may change length between calls
                 assert int(head.headers["content-length"]) == len(get.content), path
+            else:
+                assert int(head.headers["content-length"]) > 0, path
         # a HEAD for an unknown camera is the GET's 404, with no body either
         missing = http.head("/api/v1/cameras/nope/count")
         assert missing.status_code == 404 and missing.content == b""
