@@ -35,7 +35,9 @@ cameras:                          # the cameras; ids must be unique
       - id: door
         points: [[40, 900], [40, 1150]]   # two different points in the camera's own pixels
         in_side: right            # left | right of the first point -> second, as seen on the image
-    tracking:                     # people tracked across frames (models.track)
+    tracking:                     # people tracked across frames (models.track), as `occupancy detect
+                                  # --track` does: the tracker also gets the boxes down to a third of
+                                  # model.conf_threshold; counts and published boxes stay at or over it
       enabled: true               # track ids on boxes, zones and lines; false: plain per-frame boxes
       count: detections           # detections: boxes of each pass inside the ROI (default);
                                   # tracks: confirmed tracks inside the ROI (steadier)
@@ -62,6 +64,7 @@ model:                            # the detector (SARM rotated-YOLO + ONMS)
   conf_threshold: null            # counting threshold (null: the weights' own)
   nms_threshold: null             # ONMS rotated-IoU threshold (null: the weights' own)
   box_merge: true                 # refit kept boxes to the candidates ONMS suppressed (same count)
+  radial_angles: true             # boxes away from the fisheye centre take the radial angle (off: not a fisheye)
   detect_hz: null                 # detection passes per second per camera (null: as fast as it can)
   threads: null                   # torch intra-op threads (null: cores minus one)
   smoothing_window: 5             # the smoothed count is the median of this many last counts

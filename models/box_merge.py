@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import torch
 
-from models.boxes import normalize_angle
+from models.boxes import normalize_angle, snap_to_radial
 from models.iou import rotated_iou
 from models.nms import onms
+from models.preprocess import Letterbox
 
 
 @torch.no_grad()
@@ -61,15 +62,24 @@ def merge_boxes(
 
 
 def suppress(
-    rows: torch.Tensor, *, min_score: float, max_candidates: int, iou_threshold: float, merge: bool = True
+    rows: torch.Tensor,
+    *,
+    min_score: float,
+    max_candidates: int,
+    iou_threshold: float,
+    merge: bool = True,
+    radial: Letterbox | None = None,
 ) -> torch.Tensor:
     """The people among one frame's decoded rows: ``[N, 6]`` ``(cx, cy, w, h, deg, score)`` ->
     ``[K, 6]``, highest score first. Rows under ``min_score`` are dropped and at most
-    ``max_candidates`` (the best) enter ONMS; with ``merge``, the kept boxes are refitted
-    (``merge_boxes``)."""
+    ``max_candidates`` (the best) enter ONMS; with ``radial`` (the frame's letterbox), boxes away
+    from the disc centre take the radial angle first (``models.boxes.snap_to_radial``); with
+    ``merge``, the kept boxes are refitted (``merge_boxes``)."""
     rows = rows[rows[:, 5] >= min_score]
     if len(rows) > max_candidates:
         rows = rows[torch.topk(rows[:, 5], max_candidates).indices]
+    if radial is not None:
+        rows = snap_to_radial(rows, *radial.centre, radial.disc_radius)
     keep = onms(rows[:, :5], rows[:, 5], iou_threshold)
     if not merge:
         return rows[keep]

@@ -76,6 +76,32 @@ def canonical_boxes(boxes: torch.Tensor) -> torch.Tensor:
     return out
 
 
+RADIAL_MIN_RADIUS = 0.15
+"""Boxes whose centre lies within this fraction of the disc radius of the centre keep their own
+angle: under the camera a person's box has no radial direction to follow."""
+
+
+def snap_to_radial(
+    boxes: torch.Tensor,
+    centre_x: float,
+    centre_y: float,
+    disc_radius: float,
+    min_radius: float = RADIAL_MIN_RADIUS,
+) -> torch.Tensor:
+    """``[N, 5+]`` boxes with the angle of every box beyond ``min_radius * disc_radius`` from the
+    centre set to its ``radial_angle`` (a new tensor; other columns kept).
+
+    In an overhead fisheye image a standing or sitting person's body runs radially, which is how
+    CEPDOF, HABBOF and MW-R draw their boxes; the predicted angle of a box away from the centre is
+    noisier than that geometry (on the rendered validation frames AP rose 0.221 -> 0.228, on the
+    real sparse frames 0.164 -> 0.203, with ``sarm-nanodet-v2``). Centre, radius: input pixels.
+    """
+    out = boxes.clone()
+    far = torch.hypot(boxes[:, 0] - centre_x, boxes[:, 1] - centre_y) > min_radius * disc_radius
+    out[far, 4] = radial_angle(boxes[far, 0], boxes[far, 1], centre_x, centre_y).to(boxes.dtype)
+    return out
+
+
 def radial_angle(cx: torch.Tensor, cy: torch.Tensor, centre_x: float, centre_y: float) -> torch.Tensor:
     """Box angle (degrees clockwise) whose ``h`` side points from the image centre to ``(cx, cy)``.
 

@@ -53,7 +53,9 @@ class Detector:
         meta: the weights' metadata; input_size: square input side in pixels;
         conf_threshold: counting threshold; nms_threshold: ONMS rotated-IoU threshold;
         mask_disc: whether pixels outside the frame's inscribed circle are blacked out;
-        box_merge: whether kept boxes are refitted to their ONMS clusters (``models.box_merge``).
+        box_merge: whether kept boxes are refitted to their ONMS clusters (``models.box_merge``);
+        radial_angles: whether boxes away from the disc centre take the radial angle before ONMS
+        (``models.boxes.snap_to_radial``; off for overhead cameras that are not fisheye).
     """
 
     def __init__(
@@ -66,6 +68,7 @@ class Detector:
         nms_threshold: float,
         mask_disc: bool = False,
         box_merge: bool = True,
+        radial_angles: bool = True,
     ) -> None:
         if input_size % 32 or input_size <= 0:
             raise ValueError(f"input_size must be a positive multiple of 32, got {input_size}")
@@ -78,6 +81,7 @@ class Detector:
         self.nms_threshold = nms_threshold
         self.mask_disc = mask_disc
         self.box_merge = box_merge
+        self.radial_angles = radial_angles
         self.anchors = torch.tensor(meta.anchors, dtype=torch.float32)
         self.strides = tuple(meta.strides)
         self._masks: dict[tuple[int, int], np.ndarray] = {}
@@ -93,6 +97,7 @@ class Detector:
         device: str = "cpu",
         mask_disc: bool = False,
         box_merge: bool = True,
+        radial_angles: bool = True,
         meta: WeightsMeta | None = None,
     ) -> Detector:
         """A detector running ``model`` (its weights as they are now; the model is copied)."""
@@ -108,6 +113,7 @@ class Detector:
             nms_threshold=nms_threshold,
             mask_disc=mask_disc,
             box_merge=box_merge,
+            radial_angles=radial_angles,
         )
 
     def _prepare(self, frame_bgr: np.ndarray) -> tuple[np.ndarray, Letterbox]:
@@ -146,6 +152,7 @@ class Detector:
             max_candidates=MAX_CANDIDATES,
             iou_threshold=self.nms_threshold,
             merge=self.box_merge,
+            radial=box if self.radial_angles else None,
         )
         boxes = box.to_original(rows[:, :5]).numpy().astype(np.float32, copy=False)
         return Detections(boxes=boxes, scores=rows[:, 5].numpy().astype(np.float32, copy=True))
@@ -162,6 +169,7 @@ def load_detector(
     *,
     mask_disc: bool = False,
     box_merge: bool = True,
+    radial_angles: bool = True,
     threads: int | None = None,
 ) -> Detector:
     """Load a detector from a weights file (``.pt`` from ``save_weights``, or an exported ``.onnx``).
@@ -174,6 +182,7 @@ def load_detector(
         conf_threshold, nms_threshold: override the weights' counting and ONMS thresholds.
         mask_disc: black out everything outside the frame's inscribed circle (the fisheye disc).
         box_merge: refit each kept box to the candidates ONMS suppressed for it (``models.box_merge``).
+        radial_angles: boxes away from the disc centre take the radial angle (``Detector``).
         threads: set torch's intra-op thread count (once, process-wide).
 
     Raises:
@@ -189,7 +198,16 @@ def load_detector(
         )
     if path.suffix == ".onnx":
         return _load_onnx(
-            path, variant, input_size, device, backend, conf_threshold, nms_threshold, mask_disc, box_merge
+            path,
+            variant,
+            input_size,
+            device,
+            backend,
+            conf_threshold,
+            nms_threshold,
+            mask_disc,
+            box_merge,
+            radial_angles,
         )
     state, meta = load_weights(path, expect_variant=variant)
     try:
@@ -201,7 +219,7 @@ def load_detector(
         ) from None
     size = input_size or meta.input_size
     backend_ = make_backend(backend, model, size, device)
-    return _detector(backend_, meta, size, conf_threshold, nms_threshold, mask_disc, box_merge)
+    return _detector(backend_, meta, size, conf_threshold, nms_threshold, mask_disc, box_merge, radial_angles)
 
 
 def _detector(
@@ -212,6 +230,7 @@ def _detector(
     nms_threshold: float | None,
     mask_disc: bool,
     box_merge: bool,
+    radial_angles: bool,
 ) -> Detector:
     """A ``Detector`` over ``backend``; thresholds left ``None`` come from the weights' ``meta``."""
     return Detector(
@@ -222,6 +241,7 @@ def _detector(
         nms_threshold=meta.nms_threshold if nms_threshold is None else nms_threshold,
         mask_disc=mask_disc,
         box_merge=box_merge,
+        radial_angles=radial_angles,
     )
 
 
@@ -235,6 +255,7 @@ def _load_onnx(
     nms_threshold: float | None,
     mask_disc: bool,
     box_merge: bool,
+    radial_angles: bool,
 ) -> Detector:
     from models.backends.onnxruntime_backend import OnnxRuntimeBackend
     from models.export import onnx_input_size, read_onnx_meta
@@ -250,4 +271,4 @@ def _load_onnx(
     if input_size is not None and input_size != size:
         raise WeightsError(f"{path}: exported for input size {size}, not {input_size}; re-export it")
     backend_ = OnnxRuntimeBackend(path, device=device)
-    return _detector(backend_, meta, size, conf_threshold, nms_threshold, mask_disc, box_merge)
+    return _detector(backend_, meta, size, conf_threshold, nms_threshold, mask_disc, box_merge, radial_angles)

@@ -41,6 +41,17 @@ class Letterbox:
         """``(width, height)`` of the frame once scaled, before padding."""
         return round(self.src_width * self.scale), round(self.src_height * self.scale)
 
+    @property
+    def centre(self) -> tuple[float, float]:
+        """The frame's centre in network-input pixels (the fisheye disc's centre)."""
+        w, h = self.resized
+        return self.pad_x + w / 2, self.pad_y + h / 2
+
+    @property
+    def disc_radius(self) -> float:
+        """Radius of the frame's inscribed circle in network-input pixels."""
+        return min(self.resized) / 2
+
     def to_input(self, boxes: BoxesT) -> BoxesT:
         """``[N, 5]`` boxes in original pixels -> network-input pixels (a new array/tensor)."""
         out = (

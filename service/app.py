@@ -71,6 +71,7 @@ def load_configured_detector(config: DaemonConfig, weights: Path | None = None) 
         conf_threshold=m.conf_threshold,
         nms_threshold=m.nms_threshold,
         box_merge=m.box_merge,
+        radial_angles=m.radial_angles,
         threads=threads,
     )
 
@@ -92,6 +93,8 @@ def camera_infos(config: DaemonConfig) -> list[CameraInfo]:
             name=c.name,
             source=redact_url(c.source),
             roi=c.roi.model_dump() if c.roi is not None else None,
+            zones=tuple(z.id for z in c.zones),
+            lines=tuple(line.id for line in c.lines),
         )
         for c in config.cameras
         if c.enabled

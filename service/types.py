@@ -90,6 +90,10 @@ class ZoneFigure:
     mean_dwell_s: float
     max_dwell_s: float
     track_ids: tuple[int, ...] = ()
+    visits: tuple[tuple[int, float, float], ...] = ()
+    """``(track id, entered at, left at)`` (epoch seconds) of the visits that ended in this pass: the
+    person was seen outside, or not seen for ``tracking.zone_exit_after_s`` (the history stores
+    them; not part of the JSON document)."""
 
     def to_json(self) -> dict[str, object]:
         return {"zone": self.zone, "count": self.count, "mean_dwell_s": round(self.mean_dwell_s, 2),
@@ -105,6 +109,9 @@ class LineFigure:
     total_out: int
     crossings: tuple[tuple[int, str], ...] = ()
     """``(track id, direction)`` of the crossings completed in this pass."""
+    crossed_at: tuple[float, ...] = ()
+    """When each of ``crossings`` happened (epoch seconds; a crossing may be reported a few passes
+    later). Empty: at the pass's own timestamp. Not part of the JSON document."""
 
     def to_json(self) -> dict[str, object]:
         return {"line": self.line, "in": self.total_in, "out": self.total_out,
@@ -216,6 +223,10 @@ class CameraInfo:
     source: str
     roi: dict[str, object] | None = None
     tags: tuple[str, ...] = field(default_factory=tuple)
+    zones: tuple[str, ...] = ()
+    """The ids of the camera's configured zones (``cameras[].zones``)."""
+    lines: tuple[str, ...] = ()
+    """The ids of the camera's configured counting lines (``cameras[].lines``)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -231,6 +242,51 @@ class HistoryPoint:
     samples: int
 
 
+@dataclass(frozen=True, slots=True)
+class ZoneVisit:
+    """A completed stay of one tracked person in a zone: epoch seconds in, last seen inside."""
+
+    track_id: int
+    entered_at: float
+    left_at: float
+
+    @property
+    def dwell_s(self) -> float:
+        """Seconds inside (``left_at - entered_at``)."""
+        return self.left_at - self.entered_at
+
+
+@dataclass(frozen=True, slots=True)
+class VisitHistory:
+    """A zone's completed visits in a time range: the first ``limit`` rows, oldest first, and the
+    summary over every visit in the range (``visits`` may exceed ``len(rows)``)."""
+
+    rows: tuple[ZoneVisit, ...]
+    visits: int
+    mean_dwell_s: float
+    """Mean dwell in seconds over the range's visits (0 when there are none)."""
+    max_dwell_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class LineCrossing:
+    """One counted crossing of a line: the track, ``"in"`` or ``"out"``, the pass's epoch seconds."""
+
+    track_id: int
+    direction: str
+    timestamp: float
+
+
+@dataclass(frozen=True, slots=True)
+class CrossingHistory:
+    """A line's crossings in a time range: the first ``limit`` rows, oldest first, and the in/out
+    totals over every crossing in the range."""
+
+    rows: tuple[LineCrossing, ...]
+    total_in: int
+    total_out: int
+
+
 class HistoryReader(Protocol):
     """Read side of the history store, as the API and the Zenoh queryable use it."""
 
@@ -238,6 +294,18 @@ class HistoryReader(Protocol):
         self, camera: CameraId, since: float, until: float, step: float | None = None, limit: int = 10_000
     ) -> list[HistoryPoint]:
         """Points with ``since <= start < until``; ``step`` seconds per bucket (None: raw rows)."""
+        ...
+
+    def zone_visits(
+        self, camera: CameraId, zone: str, since: float, until: float, limit: int = 10_000
+    ) -> VisitHistory:
+        """The zone's visits that ended in ``[since, until)`` (epoch seconds)."""
+        ...
+
+    def line_crossings(
+        self, camera: CameraId, line: str, since: float, until: float, limit: int = 10_000
+    ) -> CrossingHistory:
+        """The line's crossings in ``[since, until)`` (epoch seconds)."""
         ...
 
 

@@ -8,8 +8,9 @@ that frame (``models.track.TrackResult.ids`` / ``.boxes[:, :2]``).
 the second, that counts as inside. A track's side only changes once its centre is more than
 ``hysteresis`` pixels from the line, so a centre jittering on the line never counts; a crossing counts
 when the path from the last point where the track was settled on one side to the first settled
-point on the other side passes through the segment (going round its end does not count). A track
-hidden while it crosses counts when it is seen again on the other side.
+point on the other side passes through the segment, taken ``end_margin`` of its length longer at
+each end (going round its end does not count). A track hidden while it crosses counts when it is
+seen again on the other side.
 
 **Zones.** ``Zone(id, polygon=[(x, y), ...])`` or ``Zone(id, circle=(cx, cy, r))``: the tracks whose
 centre is inside; each one's dwell time (seconds since it came in) and, when a track leaves or has
@@ -51,8 +52,9 @@ class Line:
         right = (dx * (xy[:, 1] - y1) - dy * (xy[:, 0] - x1)) / np.hypot(dx, dy)  # y down: > 0 is right
         return right if self.in_side == "right" else -right
 
-    def crosses(self, a: Point, b: Point) -> bool:
-        """Whether the path ``a`` -> ``b`` (pixels) passes through the segment (end points included)."""
+    def crosses(self, a: Point, b: Point, margin: float = 0.0) -> bool:
+        """Whether the path ``a`` -> ``b`` (pixels) passes through the segment (end points included),
+        the segment taken ``margin`` of its length longer at each end."""
         (x1, y1), (x2, y2) = self.p1, self.p2
         rx, ry = x2 - x1, y2 - y1
         sx, sy = b[0] - a[0], b[1] - a[1]
@@ -62,7 +64,7 @@ class Line:
         qx, qy = a[0] - x1, a[1] - y1
         t = (qx * sy - qy * sx) / denom  # along the line
         u = (qx * ry - qy * rx) / denom  # along the path
-        return 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0
+        return -margin <= t <= 1.0 + margin and 0.0 <= u <= 1.0
 
 
 @dataclass(frozen=True)
@@ -82,12 +84,17 @@ class LineCounter:
 
     ``min_frames``: a track must be seen this many updates on the new side (beyond the dead band)
     before its crossing counts, so a centre that jumps over the band for a frame never counts.
+    ``end_margin``: the segment counts as this share of its length longer at each end, since a
+    box's centre is not the person's feet: someone walking through a doorway close to its jamb may
+    pass just beyond the end of the line drawn on the floor (0.1 found 64 of 64 true crossings
+    of four development clips with jittered true boxes, against 56 with 0).
     ``forget_after`` frames without seeing a track drop its side (a new track id starts unsettled).
     """
 
     line: Line
     hysteresis: float = 6.0
     min_frames: int = 1
+    end_margin: float = 0.1
     forget_after: int = 300
     total_in: int = 0
     total_out: int = 0
@@ -121,7 +128,7 @@ class LineCounter:
                     self._pending[tid] = (side, seen, first)
                     continue  # not settled on the new side yet
                 self._pending.pop(tid, None)
-                if self.line.crosses(self._anchor[tid], first):
+                if self.line.crosses(self._anchor[tid], first, self.end_margin):
                     direction: Literal["in", "out"] = "in" if side > 0 else "out"
                     if side > 0:
                         self.total_in += 1

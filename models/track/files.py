@@ -154,9 +154,11 @@ def crossing_report(
     window: int = 15,
     hysteresis: float | None = None,
     min_frames: int = 1,
+    end_margin: float | None = None,
 ) -> CrossingReport:
     """Door in/out of the tracks ``dt`` (per frame, in the clip's frame order) against ``doc``'s true
-    crossings; ``window`` frames of slack between a true crossing and the tracked one.
+    crossings; ``window`` frames of slack between a true crossing and the tracked one;
+    ``end_margin`` (a share of each line's length) defaults to ``LineCounter``'s.
     ``hysteresis`` (pixels) defaults to ``default_hysteresis`` of the clip's image width."""
     if hysteresis is None:
         images = doc.get("images") or [{}]
@@ -164,6 +166,8 @@ def crossing_report(
     report = []
     for line in lines_of(doc):
         counter = LineCounter(line, hysteresis=hysteresis, min_frames=min_frames)
+        if end_margin is not None:
+            counter.end_margin = end_margin
         tracked: list[tuple[int, str]] = []
         for ids, boxes in dt:
             for c in counter.update(np.asarray(ids, dtype=np.int64), boxes[:, :2]):

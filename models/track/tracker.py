@@ -7,14 +7,14 @@ belongs to. Association runs in stages, each a ``scipy.optimize.linear_sum_assig
 
 1. confident boxes (``score >= high_score``) against the confirmed tracks, visible or lost;
 2. the remaining low-score boxes (``low_score <= score < high_score``) against the confirmed tracks
-   still unmatched and seen last frame (a partly hidden person keeps their track; a low-score box
-   never starts a track);
-3. the remaining confident boxes against the tentative tracks; the rest with
-   ``score >= birth_score`` start tentative tracks.
+   still unmatched and seen last frame (a partly hidden person keeps their track);
+3. the boxes left over scoring at least ``tentative_score`` against the tentative tracks; the rest
+   with ``score >= birth_score`` start tentative tracks.
 
-A tentative track is confirmed after ``confirm_hits`` consecutive matched frames and only then gets
-its public id (ids count from 1 without gaps); one missed frame ends it. A confirmed track missing
-for more than ``max_lost`` frames is dropped. Motion: ``models.track.motion.FisheyeMotion``.
+A tentative track is confirmed after ``confirm_hits`` consecutive matched frames, once the mean score
+of its boxes reaches ``confirm_score`` or it has moved ``confirm_travel`` from where it started, and
+only then gets its public id (ids count from 1 without gaps); one missed frame ends it. A confirmed
+track missing for more than ``max_lost`` frames is dropped. Motion: ``models.track.motion.FisheyeMotion``.
 """
 
 from __future__ import annotations
@@ -47,6 +47,14 @@ class TrackerConfig:
             image, so a track lost there is soon dropped rather than handed to the next person
             who comes in at the same place.
         rim_radius: where the rim starts, as a share of the image-circle radius.
+        exit_max_lost: the same for a track lost beyond ``rim_radius`` while heading out (its
+            velocity away from the centre at least ``exit_speed``): the person has most likely
+            walked out of a door there, and the next one to come in at the same place must not
+            get their id (``None``: ``rim_max_lost``). 1 rather than ``rim_max_lost`` (5) raised
+            IDF1 on jittered truth of four development clips from 0.936 to 0.972 (clip 8003, where
+            people come and go by a door at 0.64 of the radius, from 0.82 to 0.97).
+        exit_speed: the least outward speed of a track heading out, as a share of the
+            image-circle radius per frame (1/300: 1 px per frame at 608 x 608, 3.4 at 2048 x 2048).
         max_cost: pairs whose cost exceeds this are never matched (cost is ``1 - IoU`` plus
             ``distance_weight`` times the gated centre distance; 0 is a perfect match).
         distance_weight: weight of the centre-distance term in the cost.
@@ -55,6 +63,16 @@ class TrackerConfig:
         low_max_cost: ``max_cost`` of the low-score stage (stricter: such boxes are less certain).
         size_smoothing: weight of the new detection in the exponential average of ``w`` and ``h``.
         first_frame_confirms: boxes of the very first frame are confirmed at once (no warm-up).
+        tentative_score: the least score of a box that may extend a tentative track (``None``:
+            ``high_score``); below ``birth_score`` it lets a person who scores low keep a track
+            while it earns its id.
+        confirm_score: a tentative track with ``confirm_hits`` matches is confirmed only once the
+            mean score of its matched boxes reaches this, or it has travelled ``confirm_travel``;
+            until then it stays tentative (no id, not reported). A persistent false box (clothes
+            on a chair, a poster) scores low and never moves, so it never gets an id.
+        confirm_travel: the distance from its first box's centre, as a share of the image-circle
+            radius (``motion.radius``), that confirms a tentative track whatever its mean score
+            (people walk in; furniture does not).
         motion: the motion model (principal point, image radius, noise).
     """
 
@@ -64,6 +82,8 @@ class TrackerConfig:
     confirm_hits: int = 2
     max_lost: int = 30
     rim_max_lost: int = 5
+    exit_max_lost: int | None = 1
+    exit_speed: float = 1.0 / 300.0
     rim_radius: float = 0.6
     max_cost: float = 1.2
     distance_weight: float = 0.5
@@ -71,6 +91,9 @@ class TrackerConfig:
     low_max_cost: float = 0.9
     size_smoothing: float = 0.5
     first_frame_confirms: bool = True
+    tentative_score: float | None = None
+    confirm_score: float = 0.0
+    confirm_travel: float = float("inf")
     motion: FisheyeMotion = field(default_factory=FisheyeMotion)
 
     def __post_init__(self) -> None:
@@ -97,7 +120,9 @@ class Track:
     """One person's track.
 
     ``box`` is the last matched (or, while lost, predicted) ``[5]`` box; ``track_id`` is 0 until the
-    track is confirmed. ``hits`` counts matched frames, ``lost`` the frames since the last match.
+    track is confirmed. ``hits`` counts matched frames, ``lost`` the frames since the last match;
+    ``score_sum`` is the sum of the matched boxes' scores, ``origin`` the first box's centre and
+    ``travel`` the farthest a matched box's centre has been from it (pixels).
     """
 
     track_id: int
@@ -107,6 +132,20 @@ class Track:
     lost: int = 0
     confirmed: bool = False
     age: int = 1
+    score_sum: float | None = None
+    origin: tuple[float, float] | None = None
+    travel: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.score_sum is None:
+            self.score_sum = self.score * self.hits
+        if self.origin is None:
+            self.origin = (float(self.box[0]), float(self.box[1]))
+
+    @property
+    def mean_score(self) -> float:
+        """The mean score of the track's matched boxes."""
+        return (self.score_sum or 0.0) / max(self.hits, 1)
 
 
 @dataclass(frozen=True)
@@ -175,11 +214,35 @@ class Tracker:
         rows, cols = linear_sum_assignment(cost)
         return [(int(r), int(c)) for r, c in zip(rows, cols, strict=True) if cost[r, c] <= max_cost]
 
-    def _max_lost(self, box: Array) -> int:
-        """``max_lost`` for a track whose (predicted) box is ``box``: shorter at the rim."""
-        m = self.config.motion
-        r = np.hypot(box[0] - m.centre[0], box[1] - m.centre[1]) / max(m.radius, 1e-6)
-        return self.config.rim_max_lost if r > self.config.rim_radius else self.config.max_lost
+    def _max_lost(self, box: Array, velocity: Array) -> int:
+        """``max_lost`` for a track whose (predicted) box is ``box`` and whose velocity is
+        ``velocity`` (pixels per frame): shorter at the rim, shortest heading out there."""
+        cfg = self.config
+        m = cfg.motion
+        dx, dy = box[0] - m.centre[0], box[1] - m.centre[1]
+        dist = max(float(np.hypot(dx, dy)), 1e-6)
+        if dist / max(m.radius, 1e-6) <= cfg.rim_radius:
+            return cfg.max_lost
+        outward = (velocity[0] * dx + velocity[1] * dy) / dist
+        if cfg.exit_max_lost is not None and outward >= cfg.exit_speed * m.radius:
+            return cfg.exit_max_lost
+        return cfg.rim_max_lost
+
+    @staticmethod
+    def _observe(track: Track, xy: Array, score: float) -> None:
+        """Note a matched box's centre ``xy`` (pixels) and ``score`` in ``track``'s running figures."""
+        track.score_sum = (track.score_sum or 0.0) + score
+        ox, oy = track.origin or (float(xy[0]), float(xy[1]))
+        track.travel = max(track.travel, float(np.hypot(xy[0] - ox, xy[1] - oy)))
+
+    def _confirms(self, track: Track) -> bool:
+        """Whether a tentative ``track`` has earned an id: ``confirm_hits`` matches, and a mean score
+        of ``confirm_score`` or ``confirm_travel`` of travel."""
+        cfg = self.config
+        if track.hits < cfg.confirm_hits:
+            return False
+        travel = cfg.confirm_travel * cfg.motion.radius
+        return track.mean_score >= cfg.confirm_score or track.travel >= travel
 
     # -- the frame step -----------------------------------------------------------------------------
     def update(self, boxes: Array | torch.Tensor, scores: Array | torch.Tensor) -> TrackResult:
@@ -238,10 +301,12 @@ class Tracker:
         )
         pairs = self._assign(self._cost(rest, pred, boxes, low, std), cfg.low_max_cost)
         matches += [(int(rest[r]), int(low[c])) for r, c in pairs]
-        # stage 3: confident boxes left over against tentative tracks
-        high_rest = np.array([d for d in high if d not in matched_d], dtype=np.int64)
-        pairs = self._assign(self._cost(tentative, pred, boxes, high_rest, std), cfg.max_cost)
-        matches += [(int(tentative[r]), int(high_rest[c])) for r, c in pairs]
+        matched_d = {d for _, d in matches}
+        # stage 3: boxes left over against tentative tracks
+        t_score = cfg.high_score if cfg.tentative_score is None else cfg.tentative_score
+        cand = np.array([d for d in range(n) if d not in matched_d and scores[d] >= t_score], dtype=np.int64)
+        pairs = self._assign(self._cost(tentative, pred, boxes, cand, std), cfg.max_cost)
+        matches += [(int(tentative[r]), int(cand[c])) for r, c in pairs]
         matched_t = {t for t, _ in matches}
         matched_d = {d for _, d in matches}
 
@@ -260,7 +325,8 @@ class Tracker:
                 track.box, track.score = box, float(scores[d])
                 track.hits += 1
                 track.lost = 0
-                if not track.confirmed and track.hits >= cfg.confirm_hits:
+                self._observe(track, boxes[d, :2], float(scores[d]))
+                if not track.confirmed and self._confirms(track):
                     track.confirmed = True
                     track.track_id = self._next_id
                     self._next_id += 1
@@ -273,7 +339,7 @@ class Tracker:
             if i not in matched_t:
                 track.lost += 1
                 track.box = pred[i].copy()
-                if not track.confirmed or track.lost > self._max_lost(track.box):
+                if not track.confirmed or track.lost > self._max_lost(track.box, self._mean[i, 2:]):
                     continue
             keep.append(i)
         self.tracks = [self.tracks[i] for i in keep]
@@ -281,7 +347,7 @@ class Tracker:
 
         # births
         born = np.array(
-            [d for d in high if d not in matched_d and scores[d] >= cfg.birth_score], dtype=np.int64
+            [d for d in range(n) if d not in matched_d and scores[d] >= cfg.birth_score], dtype=np.int64
         )
         if len(born):
             mean, cov = cfg.motion.initiate(boxes[born, :2])
@@ -304,13 +370,26 @@ class Tracker:
 def tracker_thresholds(count_threshold: float) -> dict[str, float]:
     """Tracker score settings for a detector whose counting threshold is ``count_threshold``.
 
-    Boxes 0.25 above the counting threshold are the confident ones (``high_score``, at most 0.9)
-    and may start tracks (``birth_score``); boxes down to a third of the counting threshold (at
-    least 0.05) may only extend tracks (``low_score``: run the detector at that threshold to get them).
-    Chosen on a rendered development clip (seed 8001) with the shipped weights (counting threshold
-    0.2): a high score of 0.45 rather than 0.2 raised IDF1 from 0.55 to 0.78 and MOTA from 0.39 to
-    0.68, since persistent false boxes (clothes on chairs, posters) mostly score low.
+    Boxes 0.25 above the counting threshold are the confident ones (``high_score``, at most 0.9);
+    boxes down to a third of the counting threshold (at least 0.05) may only extend confirmed tracks
+    (``low_score``: run the detector at that threshold to get them). Boxes 0.1 above the counting
+    threshold start tentative tracks (``birth_score``) and boxes at the counting threshold extend
+    them (``tentative_score``); a tentative track gets its id once its boxes' mean score reaches
+    ``high_score`` (``confirm_score``) or it has moved a fifteenth of the image radius
+    (``confirm_travel``, 20 px at 608 x 608).
+
+    Chosen on rendered development clips (seeds 8001-8004) with the shipped weights (counting
+    threshold 0.2): starting tracks at 0.45 rather than 0.2 raised IDF1 from 0.55 to 0.78 on clip
+    8001 (persistent false boxes mostly score low); starting them at 0.3 and confirming by mean score
+    or travel raised the four clips' mean MOTA from 0.627 to 0.685 and IDF1 from 0.682 to 0.727.
     """
     count = float(count_threshold)
     high = min(0.9, max(count, count + 0.25))
-    return {"high_score": high, "low_score": max(0.05, min(high, count / 3.0)), "birth_score": high}
+    return {
+        "high_score": high,
+        "low_score": max(0.05, min(high, count / 3.0)),
+        "birth_score": min(high, count + 0.1),
+        "tentative_score": min(high, count),
+        "confirm_score": high,
+        "confirm_travel": 1.0 / 15.0,
+    }

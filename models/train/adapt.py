@@ -36,9 +36,6 @@ from models.weights import WeightsMeta, load_weights, save_weights
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 
-ADAPT_INIT = Path(__file__).resolve().parents[1] / "weights" / "sarm-nanodet-v2.pt"
-"""Where adaptation starts by default: the COCO-pretrained variant reached the teacher's accuracy on
-a camera it adapted to, the rendered-only default did not (README, "Accuracy on real frames")."""
 
 FREEZE_BLOCKS = {"sarm-nanodet": 6, "sarm-mobilenetv2": 4}
 """Backbone blocks kept fixed while adapting: the pretrained features stay; 0 for other variants."""

@@ -83,6 +83,7 @@ def predict(
     nms_iou: float = 0.45,
     max_candidates: int = 1000,
     box_merge: bool = True,
+    radial_angles: bool = True,
 ) -> list[DetectionRecord]:
     """Detections (original pixels, after ONMS and, with ``box_merge``, ``models.box_merge``) of
     ``model`` on every frame of ``data``, as ``Detector`` makes them."""
@@ -103,6 +104,7 @@ def predict(
                     max_candidates=max_candidates,
                     iou_threshold=nms_iou,
                     merge=box_merge,
+                    radial=data.boxes[start + j] if radial_angles else None,
                 )
                 boxes = data.boxes[start + j].to_original(rows[:, :5]).numpy().astype(np.float64)
                 image_id = data.image_ids[start + j]

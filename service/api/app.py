@@ -18,7 +18,17 @@ from service.api.errors import install_error_handlers
 from service.api.hosts import HostGuardMiddleware, HostPolicy
 from service.api.limits import BodyLimitMiddleware
 from service.api.methods import MethodsMiddleware
-from service.api.routes import analytics, cameras, health, hls, media, prometheus, streams, web
+from service.api.routes import (
+    analytics,
+    analytics_history,
+    cameras,
+    health,
+    hls,
+    media,
+    prometheus,
+    streams,
+    web,
+)
 from service.api.routes import history as history_routes
 from service.config.load import resolve_token
 from service.config.model import HlsConfig, HttpConfig
@@ -86,6 +96,7 @@ def create_app(
     app.include_router(cameras.router, dependencies=auth)
     app.include_router(analytics.router, dependencies=auth)  # zones and lines
     app.include_router(history_routes.router, dependencies=auth)
+    app.include_router(analytics_history.router, dependencies=auth)  # zone visits, line crossings
     app.include_router(media.router, dependencies=auth)
     app.include_router(hls.router, dependencies=auth)  # ?token= too: native players set no headers
     app.include_router(streams.router)  # WebSockets check the token themselves (close 1008)

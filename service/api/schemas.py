@@ -214,8 +214,9 @@ def media_responses(media_type: str, description: str, *statuses: int) -> dict[i
     return {**error_responses(*statuses), 200: {"content": {media_type: {}}, "description": description}}
 
 
-def error_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
-    """OpenAPI ``responses`` entries with :class:`ErrorBody` for each status."""
+def error_responses(*statuses: int, **described: str) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` entries with :class:`ErrorBody` for each status; ``described`` overrides
+    a status's description (``s404="Unknown camera or zone."``)."""
     text = {
         400: "A combination of parameters the route refuses.",
         401: "Missing or wrong token.",
@@ -224,4 +225,5 @@ def error_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
         422: "Invalid parameters.",
         503: "Not available yet.",
     }
+    text.update({int(k.removeprefix("s")): v for k, v in described.items()})
     return {s: {"model": ErrorBody, "description": text.get(s, "Error.")} for s in statuses}

@@ -2,8 +2,8 @@
 
 Takes frames from a camera URL (``--frames`` frames, ``--interval`` seconds apart), video files
 (every ``--every``-th frame), image folders or globs; skips near-duplicates; labels them with the
-fisheye teacher; fine-tunes the SARM weights (``--weights``; by default the shipped COCO-pretrained
-``models/weights/sarm-nanodet-v2.pt``, which adapts furthest: README, "Accuracy on real frames") within
+fisheye teacher; fine-tunes the SARM weights (``--weights``; by default the shipped
+``models/weights/default.pt``, the COCO-pretrained ``sarm-nanodet``: README, "Accuracy on real frames") within
 ``--minutes``; reports the agreement with the teacher on held-back frames before and after; and
 writes a weights file, with the calibrated counting threshold and all of this in its metadata, that
 ``--weights`` and ``model.weights`` accept (``models.train.adapt``). Bad input exits 2 before any
@@ -26,7 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--out", required=True, metavar="WEIGHTS.pt", help="weights file to write")
     parser.add_argument(
-        "--weights", metavar="INIT", help="weights to start from (default: the bundled sarm-nanodet-v2.pt)"
+        "--weights",
+        metavar="INIT",
+        help="weights to start from (default: the bundled models/weights/default.pt)",
     )
     parser.add_argument("--minutes", type=float, default=30.0, help="fine-tuning budget in minutes (30)")
     parser.add_argument("--max-frames", type=int, default=200, help="distinct frames kept at most (200)")
@@ -52,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from models.detector import DEFAULT_WEIGHTS
     from models.errors import WeightsError
-    from models.train.adapt import ADAPT_INIT, AdaptConfig, adapt
+    from models.train.adapt import AdaptConfig, adapt
     from models.weights import load_weights
     from service.cli.frames import check_inputs, iter_frames
     from service.errors import UsageError
@@ -63,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {out}: expected a .pt weights file name")
     if not out.resolve().parent.is_dir():
         raise UsageError(f"--out {out}: folder does not exist")
-    init = Path(args.weights) if args.weights else (ADAPT_INIT if ADAPT_INIT.is_file() else DEFAULT_WEIGHTS)
+    init = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     try:
         load_weights(init)
     except WeightsError as err:

@@ -39,38 +39,52 @@ def run(args: argparse.Namespace) -> int:
 
 
 def probe_file_sources(config: DaemonConfig, path: str) -> dict[str, str]:
-    """Open every enabled file camera's source with PyAV and decode a frame.
+    """Open every enabled file camera's source with PyAV, decode a frame, and check that the
+    camera's zones and lines lie inside that frame.
 
-    ``UsageError`` ``FILE:LINE:COL: cameras[i].source: SOURCE: problem`` (exit 2) for the first one
-    that is not a playable video; a file that does not exist here is only noted (it may exist where
-    the daemon runs). Returns ``{camera id: note}`` for the summary.
+    ``UsageError`` (exit 2) for the first problem: ``FILE:LINE:COL: cameras[i].source: SOURCE:
+    problem`` for a file that is not a playable video, ``FILE:LINE:COL: cameras[i].zones[j].points[k]:
+    zone 'desk': point [700, 10] is outside the 640x480 frame`` (or ``lines[j].points[k]``, a circle's
+    ``cx``/``cy``) for a zone or line beyond the frame. A file that does not exist here is only noted
+    (it may exist where the daemon runs). Returns ``{camera id: note}`` for the summary.
     """
-    import yaml
-
-    from service.config.load import find_node, read_config_text
+    from service.config.bounds import outside_frame
+    from service.config.load import dotted_path
     from service.errors import UsageError
     from service.sources import SourceKind, redact_url, source_kind
-    from service.sources.probe import probe_media_file
+    from service.sources.probe import probe_media
 
     notes: dict[str, str] = {}
     for index, camera in enumerate(config.cameras):
         if not camera.enabled or source_kind(camera.source) is not SourceKind.FILE:
             continue
         try:
-            problem = probe_media_file(camera.source)
+            probe = probe_media(camera.source)
         except FileNotFoundError:
             notes[camera.id] = "not found here: not probed"
             continue
-        if problem is None:
-            notes[camera.id] = "video ok"
-            continue
-        where = path
-        try:
-            root = yaml.compose(read_config_text(path), Loader=yaml.SafeLoader)
-        except yaml.YAMLError:
-            root = None
-        node = find_node(root, ("cameras", index, "source")) if root is not None else None
-        if node is not None:
-            where = f"{path}:{node.start_mark.line + 1}:{node.start_mark.column + 1}"
-        raise UsageError(f"{where}: cameras[{index}].source: {redact_url(camera.source)}: {problem}")
+        if probe.problem is not None:
+            where = _where(path, ("cameras", index, "source"))
+            raise UsageError(
+                f"{where}: cameras[{index}].source: {redact_url(camera.source)}: {probe.problem}"
+            )
+        outside = outside_frame(camera, probe.width, probe.height)
+        if outside is not None:
+            loc = ("cameras", index, *outside.loc)
+            raise UsageError(f"{_where(path, loc)}: {dotted_path(loc)}: {outside.reason}")
+        notes[camera.id] = "video ok"
     return notes
+
+
+def _where(path: str, loc: tuple[str | int, ...]) -> str:
+    """``FILE:LINE:COL`` of the node at ``loc`` in the configuration file (``FILE`` when not found)."""
+    import yaml
+
+    from service.config.load import find_node, read_config_text
+
+    try:
+        root = yaml.compose(read_config_text(path), Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        return path
+    node = find_node(root, loc) if root is not None else None
+    return path if node is None else f"{path}:{node.start_mark.line + 1}:{node.start_mark.column + 1}"

@@ -64,6 +64,13 @@ def add_detector_arguments(parser: argparse.ArgumentParser) -> None:
         default=True,
         help="refit each kept box to the candidates ONMS suppressed for it (default on; same count)",
     )
+    parser.add_argument(
+        "--radial-angles",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="boxes away from the fisheye centre take the radial angle (default on; off for "
+        "overhead cameras that are not fisheye)",
+    )
 
 
 def _draw(image: Any, boxes: Any, count: int) -> Any:
@@ -120,6 +127,7 @@ def make_detector(args: argparse.Namespace) -> Any:
         nms_threshold=args.nms,
         mask_disc=args.mask_disc,
         box_merge=args.box_merge,
+        radial_angles=args.radial_angles,
     )
 
 
@@ -140,14 +148,12 @@ def run(args: argparse.Namespace) -> int:
     results: list[dict[str, object]] = []
     lines: list[str] = []
     tracker = None
-    if args.track:
-        from models.track import tracker_thresholds
+    if args.track:  # the daemon's thresholds: boxes down to the tracker's low score (scoring_for)
+        from service.pipeline.scoring import scoring_for, tracking_scores
 
-        thresholds = tracker_thresholds(float(detector.conf_threshold))
-        try:
-            detector.conf_threshold = thresholds["low_score"]
-        except AttributeError:  # the teacher's threshold is fixed: no low-score stage
-            thresholds["low_score"] = thresholds["high_score"]
+        scoring = scoring_for(detector, tracking=True)
+        detector = scoring.detector
+        thresholds = tracking_scores(scoring.count_threshold, low_stage=scoring.low_stage)
     for name, image in iter_frames(inputs, every=args.every, prefix_videos=len(inputs) > 1):
         found = detector.detect(image)
         if args.track:

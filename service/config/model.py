@@ -269,6 +269,11 @@ class ModelConfig(Section):
         True,
         description="Refit each kept box to the candidates ONMS suppressed for it (tighter boxes, same count).",
     )
+    radial_angles: bool = Field(
+        True,
+        description="Boxes away from the fisheye centre take the radial angle, as people stand in an "
+        "overhead fisheye image (tighter boxes); turn off for an overhead camera that is not fisheye.",
+    )
     detect_hz: float | None = Field(
         None,
         gt=0,

@@ -2,18 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from service.config.model import CameraConfig
 from service.hub import CameraHub
 from service.pipeline.count import MedianSmoother, inside_roi
+from service.pipeline.scoring import BatchDetector, Scoring, scoring_for
 from service.pipeline.track import CameraTracking, TrackStep
 from service.sources.frame import Frame, LatestFrame
 from service.types import CountSnapshot, Detection, LineFigure, ZoneFigure, people_count
@@ -21,20 +23,10 @@ from service.types import CountSnapshot, Detection, LineFigure, ZoneFigure, peop
 log = logging.getLogger(__name__)
 
 
-class BatchDetector(Protocol):
-    """What the pipeline needs of ``models.Detector``.
-
-    ``detect_batch(frames)`` takes ``[H, W, 3]`` uint8 BGR frames (sizes may differ) and returns one
-    result per frame with ``.boxes`` ``[N, 5]`` ``[cx, cy, w, h, deg]`` in that frame's pixels and
-    ``.scores`` ``[N]``, after ONMS at the detector's counting threshold.
-    """
-
-    def detect_batch(self, frames: list[np.ndarray]) -> Sequence[Any]: ...
-
-
 @dataclass(frozen=True, slots=True)
 class Overlay:
-    """The latest detections of one camera, as the annotator draws them (original pixels)."""
+    """The latest detections of one camera, as the annotator draws them (original pixels): the boxes
+    at or over the counting threshold (a tracking camera's tracker sees lower ones too)."""
 
     boxes: np.ndarray  # [N, 5] float32
     counted: np.ndarray  # [N] bool, inside the region of interest
@@ -85,9 +77,14 @@ class DetectWorker:
     When several cameras have a new frame waiting, the ones that share a detector go through one
     ``detect_batch`` call (at most ``max_batch`` frames). ``detectors`` maps a slot's
     ``detector_key`` to its detector (``""``: ``detector``); ``swap(key, detector)`` replaces one
-    between two passes, so new weights take over without a restart and without a gap in the video. Each result is scaled to original pixels, counted inside the camera's
-    region of interest, smoothed, and published as a ``CountSnapshot`` on ``cam.counts``; ``sinks``
-    (the history store) get it too. A detector error is logged and counted, never fatal.
+    between two passes, so new weights take over without a restart and without a gap in the video.
+    A detector's ``conf_threshold`` when it is given is its counting threshold; when a camera of it
+    tracks, it runs with its floor lowered to the tracker's low score (``scoring``, see
+    ``service.pipeline.scoring``): the tracker gets every box, the rest of the pass only those at or
+    over the counting threshold. Each result is scaled to original pixels, counted inside the
+    camera's region of interest, smoothed, and published as a ``CountSnapshot`` on ``cam.counts``;
+    ``sinks`` (the history store) get it too. A detector error is logged and counted, never fatal.
+    When the worker stops, the zone visits still open end and go to the sinks (:meth:`_end_visits`).
     """
 
     def __init__(
@@ -105,6 +102,8 @@ class DetectWorker:
         missing = {slot.detector_key for slot in slots} - set(self.detectors)
         if missing:
             raise KeyError(f"no detector for {sorted(missing)}")
+        self.scoring: dict[str, Scoring] = {k: self._scoring(k, d) for k, d in self.detectors.items()}
+        """What runs for each key, and the counting threshold its boxes are split by."""
         self.swaps = 0
         self.max_batch = max_batch
         self.wake = wake or threading.Event()
@@ -119,11 +118,19 @@ class DetectWorker:
         """The daemon-wide detector (key ``""``)."""
         return self.detectors[""]
 
+    def _scoring(self, key: str, detector: BatchDetector) -> Scoring:
+        """How ``detector`` runs for the cameras of ``key``: its floor lowered if one of them tracks."""
+        tracking = any(s.config.tracking.enabled for s in self.slots if s.detector_key == key)
+        return scoring_for(detector, tracking=tracking)
+
     def swap(self, key: str, detector: BatchDetector) -> None:
-        """Use ``detector`` for the cameras of ``key`` from the next pass on (the current one finishes)."""
+        """Use ``detector`` for the cameras of ``key`` from the next pass on (the current one finishes);
+        its ``conf_threshold`` now is their counting threshold from then on."""
         if key not in self.detectors:
             raise KeyError(key)
-        self.detectors = {**self.detectors, key: detector}  # one reference swap: no lock needed
+        scoring = self._scoring(key, detector)
+        self.detectors = {**self.detectors, key: detector}
+        self.scoring = {**self.scoring, key: scoring}  # one reference swap: no lock needed
         self.swaps += 1
 
     def start(self) -> None:
@@ -159,13 +166,13 @@ class DetectWorker:
             if not ready:
                 self.wake.wait(wait)
                 continue
-            detectors = self.detectors
+            scoring = self.scoring
             groups: dict[str, list[tuple[CameraSlot, Frame]]] = {}
             for item in ready:
                 groups.setdefault(item[0].detector_key, []).append(item)
             for key, group in groups.items():
                 try:
-                    results = detectors[key].detect_batch([frame.image for _, frame in group])
+                    results = scoring[key].detector.detect_batch([frame.image for _, frame in group])
                 except Exception:
                     self.errors += 1
                     log.exception("detector failed on a batch of %d (contained; retrying in 1 s)", len(group))
@@ -175,77 +182,143 @@ class DetectWorker:
                 self.batch_sizes = [*self.batch_sizes[-999:], len(group)]
                 for (slot, frame), result in zip(group, results, strict=True):
                     try:
-                        self._publish(slot, frame, result)
+                        self._publish(slot, frame, result, scoring[key])
                     except Exception:
                         self.errors += 1
                         log.exception("camera %s: publishing a count failed (contained)", slot.config.id)
+        self._end_visits()
+
+    def _end_visits(self) -> None:
+        """On the way out (this thread, after the last pass): end each camera's open zone visits at
+        the time their people were last seen inside and hand them to the sinks, in a copy of the
+        camera's latest snapshot (so the history keeps them; the hub is not told)."""
+        for slot in self.slots:
+            latest = slot.cam.counts.latest
+            if slot.tracking is None or latest is None:
+                continue
+            visits = slot.tracking.end_visits()
+            if not visits:
+                continue
+            zones = tuple(
+                ZoneFigure(zone.id, 0, 0.0, 0.0, (),
+                           tuple((v.track_id, v.enter_s, v.exit_s) for v in visits if v.zone == zone.id))
+                for zone in slot.config.zones
+            )  # fmt: skip
+            snapshot = dataclasses.replace(latest, zones=zones, lines=())
+            for sink in self.sinks:
+                try:
+                    sink(snapshot)
+                except Exception:
+                    log.exception("a count sink failed on the last visits (contained)")
 
     @staticmethod
     def _zones(step: TrackStep | None) -> tuple[ZoneFigure, ...]:
         if step is None:
             return ()
         return tuple(
-            ZoneFigure(z.zone, z.count, z.mean_dwell_s, z.max_dwell_s, z.track_ids) for z in step.zones
-        )
+            ZoneFigure(
+                z.zone, z.count, z.mean_dwell_s, z.max_dwell_s, z.track_ids,
+                tuple((v.track_id, v.enter_s, v.exit_s) for v in step.visits if v.zone == z.zone),
+            )
+            for z in step.zones
+        )  # fmt: skip
 
     @staticmethod
     def _lines(step: TrackStep | None) -> tuple[LineFigure, ...]:
         if step is None:
             return ()
-        return tuple(
-            LineFigure(
-                line, n_in, n_out, tuple((c.track_id, c.direction) for c in step.crossings if c.line == line)
-            )
-            for line, (n_in, n_out) in step.totals.items()
-        )
+        figures = []
+        for line, (n_in, n_out) in step.totals.items():
+            crossed = [c for c in step.crossings if c.line == line]
+            figures.append(
+                LineFigure(
+                    line, n_in, n_out,
+                    tuple((c.track_id, c.direction) for c in crossed), tuple(c.time_s for c in crossed),
+                )
+            )  # fmt: skip
+        return tuple(figures)
 
     @staticmethod
-    def _track(slot: CameraSlot, frame: Frame, boxes: np.ndarray, scores: np.ndarray) -> TrackStep | None:
-        """Run the pass through the camera's tracker, lines and zones (None when tracking is off)."""
+    def _track(
+        slot: CameraSlot, frame: Frame, boxes: np.ndarray, scores: np.ndarray, scoring: Scoring
+    ) -> TrackStep | None:
+        """Run the pass's boxes, every one, through the camera's tracker, lines and zones (None when
+        tracking is off). The tracker takes its thresholds from ``scoring`` (again after a swap that
+        changed them; its tracks stay)."""
         if not slot.config.tracking.enabled:
             return None
         if slot.tracking is None:
             width, height = frame.original_size
             if not width or not height:
                 height, width = (round(v * frame.scale) for v in frame.image.shape[:2])
-            slot.tracking = CameraTracking.from_config(slot.config, width, height)
+            slot.tracking = CameraTracking.from_config(
+                slot.config, width, height, scoring.count_threshold, low_stage=scoring.low_stage
+            )
             slot.tracking.restore_totals(slot.line_totals)
+        elif slot.tracking.scores != (scoring.count_threshold, scoring.low_stage):
+            slot.tracking.rescore(scoring.count_threshold, low_stage=scoring.low_stage)
         return slot.tracking.step(boxes, scores, frame.timestamp)
 
-    def _publish(self, slot: CameraSlot, frame: Frame, result: Any) -> None:
+    @staticmethod
+    def _count(slot: CameraSlot, step: TrackStep | None, inside: np.ndarray, counted: np.ndarray) -> int:
+        """The pass's raw count. With ``tracking.count: tracks``: the confirmed tracks inside the region
+        of interest seen in this pass (``inside [N]``, every box of the pass, low scores too) or held;
+        else the boxes counted (``counted [M]``: those at or over the counting threshold inside it)."""
+        if step is not None and slot.config.tracking.count == "tracks":
+            seen = int((inside & (step.track_ids > 0)).sum())
+            return seen + int(inside_roi(step.held, slot.config.roi).sum())
+        return int(counted.sum())
+
+    @staticmethod
+    def _over_count(
+        scoring: Scoring, boxes: np.ndarray, scores: np.ndarray, inside: np.ndarray, ids: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The part of the pass's ``[N]`` arrays (boxes ``[N, 5]``) scoring at least the counting
+        threshold: the arrays themselves when that is all of them (always with the floor not lowered)."""
+        if not scoring.lowered:
+            return boxes, scores, inside, ids
+        keep = scores >= scoring.count_threshold
+        if keep.all():
+            return boxes, scores, inside, ids
+        return boxes[keep], scores[keep], inside[keep], ids[keep]
+
+    @staticmethod
+    def _trails(slot: CameraSlot, ids: np.ndarray) -> tuple[tuple[int, tuple[tuple[float, float], ...]], ...]:
+        """The trails (recent centres, original pixels) of the tracks with an id in ``ids``."""
+        if slot.tracking is None:
+            return ()
+        seen = {int(i) for i in ids if i > 0}
+        return tuple((k, tuple(v)) for k, v in slot.tracking.trails.items() if k in seen)
+
+    def _publish(self, slot: CameraSlot, frame: Frame, result: Any, scoring: Scoring) -> None:
+        """Track, count, draw and publish one camera's result of a pass. The tracker gets every box;
+        the count (but for ``count: tracks``), the overlay, the snapshot's detections and the sinks
+        only those at or over the counting threshold (``scoring.count_threshold``)."""
         boxes = np.array(result.boxes, dtype=np.float32).reshape(-1, 5)
         scores = np.asarray(result.scores, dtype=np.float32).reshape(-1)
         if frame.scale != 1.0:
             boxes[:, :4] *= frame.scale  # working pixels -> original pixels
-        counted = inside_roi(boxes, slot.config.roi)
-        step = self._track(slot, frame, boxes, scores)
-        if step is not None and slot.config.tracking.count == "tracks":
-            # confirmed tracks inside the ROI: seen in this pass, or missed for a few passes
-            count = int((counted & (step.track_ids > 0)).sum()) + int(
-                inside_roi(step.held, slot.config.roi).sum()
-            )
-        else:
-            count = int(counted.sum())
+        inside = inside_roi(boxes, slot.config.roi)
+        step = self._track(slot, frame, boxes, scores, scoring)
+        ids = step.track_ids if step is not None else np.zeros(len(boxes), dtype=np.int64)
+        shown, shown_scores, counted, shown_ids = self._over_count(scoring, boxes, scores, inside, ids)
+        count = self._count(slot, step, inside, counted)
         smoothed = slot.smoother.add(count)
         now = time.monotonic()
         slot.last_index = frame.index
         slot.next_due = now + slot.min_interval_s if slot.min_interval_s else 0.0
         slot.cam.detect_rate.tick(now)
-        ids = step.track_ids if step is not None else np.zeros(len(boxes), dtype=np.int64)
-        trails: tuple[tuple[int, tuple[tuple[float, float], ...]], ...] = ()
-        if step is not None and slot.tracking is not None:
-            seen = {int(i) for i in ids if i > 0}
-            trails = tuple((k, tuple(v)) for k, v in slot.tracking.trails.items() if k in seen)
-        slot.overlay = Overlay(boxes, counted, count, frame.index, smoothed,
-                               None if step is None else ids, trails, step)  # fmt: skip
+        trails = self._trails(slot, shown_ids) if step is not None else ()
+        slot.overlay = Overlay(shown, counted, count, frame.index, smoothed,
+                               None if step is None else shown_ids, trails, step)  # fmt: skip
         detections = tuple(
             Detection(
                 (float(b[0]), float(b[1]), float(b[2]), float(b[3]), float(b[4])),
                 float(s),
                 int(t) if t > 0 else None,
             )
-            for b, s, t, inside in zip(boxes, scores, ids, counted, strict=True)
-            if inside
+            for b, s, t, within in zip(shown, shown_scores, shown_ids, counted, strict=True)
+            if within
         )
         snapshot = CountSnapshot(
             camera=slot.config.id,

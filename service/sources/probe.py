@@ -9,6 +9,7 @@ before failing, and for a real MP4 without its ``moov`` box it only says "moov a
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 LOW_SCORE_HINTS = ("misdetection possible", "detected only with low score")
@@ -16,11 +17,26 @@ LOW_SCORE_HINTS = ("misdetection possible", "detected only with low score")
 NO_INDEX_HINT = "moov atom not found"
 
 
+@dataclass(frozen=True)
+class MediaProbe:
+    """What probing a media file found: ``problem`` (one line; None when a frame decoded) and the
+    first decoded frame's ``width`` x ``height`` in pixels (0 when none decoded)."""
+
+    problem: str | None
+    width: int = 0
+    height: int = 0
+
+
 def probe_media_file(path: str | Path) -> str | None:
     """None when ``path`` opens, has a video stream and decodes one frame; else the problem, one line.
 
     ``FileNotFoundError`` when ``path`` does not exist (the caller decides whether that matters).
     """
+    return probe_media(path).problem
+
+
+def probe_media(path: str | Path) -> MediaProbe:
+    """:func:`probe_media_file` with the first frame's size (a file camera's original frame size)."""
     import av
     import av.logging
 
@@ -28,9 +44,9 @@ def probe_media_file(path: str | Path) -> str | None:
     if not path.exists():
         raise FileNotFoundError(str(path))
     if path.is_dir():
-        return "is a folder, not a media file"
+        return MediaProbe("is a folder, not a media file")
     if path.stat().st_size == 0:
-        return "an empty file, not a media file"
+        return MediaProbe("an empty file, not a media file")
     previous, skip = av.logging.get_level(), av.logging.get_skip_repeated()
     av.logging.set_level(av.logging.WARNING)  # FFmpeg's messages reach Python only at a set level
     av.logging.set_skip_repeated(False)  # the same message for the previous file must count again
@@ -39,22 +55,22 @@ def probe_media_file(path: str | Path) -> str | None:
             try:
                 container = av.open(str(path))
             except av.error.InvalidDataError as err:
-                return _explain_invalid([str(message) for _, _, message in logs], err)
+                return MediaProbe(_explain_invalid([str(message) for _, _, message in logs], err))
             except (av.error.FFmpegError, OSError) as err:
-                return f"cannot open: {getattr(err, 'strerror', None) or err}"
+                return MediaProbe(f"cannot open: {getattr(err, 'strerror', None) or err}")
     finally:
         av.logging.set_level(previous)
         av.logging.set_skip_repeated(skip)
     with container:
         if not container.streams.video:
             kinds = sorted({str(s.type) for s in container.streams})
-            return f"no video stream (streams: {', '.join(kinds) or 'none'})"
+            return MediaProbe(f"no video stream (streams: {', '.join(kinds) or 'none'})")
         try:
-            for _frame in container.decode(video=0):
-                return None
+            for frame in container.decode(video=0):
+                return MediaProbe(None, int(frame.width), int(frame.height))
         except (av.error.FFmpegError, OSError) as err:
-            return f"damaged: no video frame decodes ({getattr(err, 'strerror', None) or err})"
-    return "no video frame decodes (the video stream is empty or cut short)"
+            return MediaProbe(f"damaged: no video frame decodes ({getattr(err, 'strerror', None) or err})")
+    return MediaProbe("no video frame decodes (the video stream is empty or cut short)")
 
 
 def _explain_invalid(messages: list[str], err: BaseException) -> str:

@@ -1,10 +1,14 @@
 """SQLite count history: ``record`` on the frame path is a dict update; a writer thread commits batches.
 
 Table ``counts(camera, ts, count, smoothed)``, primary key ``(camera, ts)``, ``ts`` a whole second
-(epoch, UTC). The last snapshot of a second wins. A batch is committed every ``flush_interval_s``;
-a row is *acknowledged* once its batch is committed (``acknowledged`` counts them). On SIGKILL at most
-the rows of the batch not yet committed are lost (``flush_interval_s`` seconds of counts). When a
-write fails (disk full, read-only) the rows stay pending (bounded: the oldest seconds are dropped past
+(epoch, UTC). The last snapshot of a second wins. Beside it ``line_totals`` (each counting line's
+latest in/out totals) and the event tables of ``service.store.events``: ``zone_visits`` (completed
+visits) and ``line_crossings`` (counted crossings), written in the same batches, kept as long as the
+counts, and bounded the same way while pending (``max_pending`` events, the oldest dropped first).
+A batch is committed every ``flush_interval_s``; a count row is *acknowledged* once its batch is
+committed (``acknowledged`` counts them). On SIGKILL at most the rows of the batch not yet
+committed are lost (``flush_interval_s`` seconds of counts, visits and crossings). When a write fails
+(disk full, read-only) the rows stay pending (bounded: the oldest seconds and events are dropped past
 ``max_pending`` and counted in ``dropped``), ``on_degraded(reason)`` is called, and the writer retries
 each interval; ``on_degraded(None)`` when a write succeeds again.
 
@@ -31,11 +35,13 @@ import os
 import sqlite3
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
 from service.errors import StoreError
-from service.types import CameraId, CountSnapshot, HistoryPoint
+from service.store import events
+from service.types import CameraId, CountSnapshot, CrossingHistory, HistoryPoint, VisitHistory
 
 log = logging.getLogger(__name__)
 
@@ -53,7 +59,8 @@ WAL_LIMIT_BYTES = 64 * 1024
 WAL_TRUNCATE_S = 60.0
 """How often the writer runs ``PRAGMA wal_checkpoint(TRUNCATE)`` (the WAL file back to 0 bytes)."""
 
-SCHEMA = """
+SCHEMA = (
+    """
 CREATE TABLE IF NOT EXISTS counts (
     camera TEXT NOT NULL,
     ts INTEGER NOT NULL,
@@ -70,6 +77,8 @@ CREATE TABLE IF NOT EXISTS line_totals (
     PRIMARY KEY (camera, line)
 ) WITHOUT ROWID;
 """
+    + events.SCHEMA
+)
 
 
 class HistoryStore:
@@ -103,6 +112,8 @@ class HistoryStore:
         self._pending: dict[tuple[CameraId, int], tuple[int, float]] = {}
         self._pending_lines: dict[tuple[CameraId, str], tuple[int, int, float]] = {}
         """Each counting line's latest in/out totals (one row per camera and line, replaced)."""
+        self._pending_events: deque[events.Event] = deque()
+        """Completed zone visits and counted crossings, oldest first (at most ``max_pending``)."""
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="history-writer", daemon=True)
         self._last_retention = 0.0
@@ -242,13 +253,28 @@ class HistoryStore:
                     line.total_out,
                     snapshot.timestamp,
                 )
+            if snapshot.zones or snapshot.lines:
+                self._pending_events.extend(events.events_of(snapshot))
             if len(self._pending) > self.max_pending:
                 del self._pending[next(iter(self._pending))]
                 self.dropped += 1
+            self._trim_events()
+
+    def _trim_events(self) -> None:
+        """Drop the oldest pending events past ``max_pending`` (hold ``_lock``); counted in ``dropped``."""
+        while len(self._pending_events) > self.max_pending:
+            self._pending_events.popleft()
+            self.dropped += 1
 
     @property
     def pending(self) -> int:
+        """Count rows not committed yet."""
         return len(self._pending)
+
+    @property
+    def pending_events(self) -> int:
+        """Zone visits and line crossings not committed yet."""
+        return len(self._pending_events)
 
     def flush(self) -> bool:
         """Commit every pending row now; True on success (rows stay pending on failure or while the
@@ -259,7 +285,8 @@ class HistoryStore:
         with self._lock:
             batch, self._pending = self._pending, {}
             lines, self._pending_lines = self._pending_lines, {}
-        if not batch and not lines:
+            pending_events, self._pending_events = self._pending_events, deque()
+        if not batch and not lines and not pending_events:
             return True
         try:
             with self._transaction(writer) as cur:
@@ -271,12 +298,16 @@ class HistoryStore:
                     "INSERT OR REPLACE INTO line_totals (camera, line, total_in, total_out, ts) VALUES (?, ?, ?, ?, ?)",
                     [(cam, line, i, o, ts) for (cam, line), (i, o, ts) in lines.items()],
                 )
+                events.write(cur, list(pending_events))
         except sqlite3.Error as err:
             with self._lock:  # put the batch back under anything newer
                 batch.update(self._pending)
                 self._pending = batch
                 lines.update(self._pending_lines)
                 self._pending_lines = lines
+                pending_events.extend(self._pending_events)
+                self._pending_events = pending_events
+                self._trim_events()
                 while len(self._pending) > self.max_pending:
                     del self._pending[next(iter(self._pending))]
                     self.dropped += 1
@@ -333,7 +364,8 @@ class HistoryStore:
             self.on_degraded(reason)
 
     def enforce_retention(self) -> int:
-        """Delete rows older than the retention period and truncate the WAL; returns how many went."""
+        """Delete rows older than the retention period (counts, zone visits, line crossings) and
+        truncate the WAL; returns how many went."""
         writer = self._writer
         if writer is None:
             return 0
@@ -341,7 +373,7 @@ class HistoryStore:
         try:
             with self._transaction(writer) as cur:
                 cur.execute("DELETE FROM counts WHERE ts < ?", (cutoff,))
-                removed = cur.rowcount
+                removed = max(cur.rowcount, 0) + events.delete_before(cur, cutoff)
         except sqlite3.Error as err:
             log.warning("history retention failed: %s", err)
             self.checkpoint()
@@ -387,8 +419,12 @@ class HistoryStore:
         if self._thread.is_alive():
             self._thread.join(5.0)
         if self._writer is None:
-            if self._pending:
-                log.warning("history store never opened: %d rows not written", len(self._pending))
+            if self._pending or self._pending_events:
+                log.warning(
+                    "history store never opened: %d rows and %d events not written",
+                    len(self._pending),
+                    len(self._pending_events),
+                )
             return
         self.flush()
         self.checkpoint()
@@ -452,6 +488,22 @@ class HistoryStore:
         for camera, line, total_in, total_out in rows:
             out.setdefault(camera, {})[line] = (int(total_in), int(total_out))
         return out
+
+    def zone_visits(
+        self, camera: CameraId, zone: str, since: float, until: float, limit: int = 10_000
+    ) -> VisitHistory:
+        """The zone's visits that ended in ``[since, until)`` (epoch seconds): the first ``limit``,
+        oldest first, and the count, mean and longest dwell over the whole range."""
+        with self._read_lock:
+            return events.visits(self._require_reader(), camera, zone, since, until, limit)
+
+    def line_crossings(
+        self, camera: CameraId, line: str, since: float, until: float, limit: int = 10_000
+    ) -> CrossingHistory:
+        """The line's crossings in ``[since, until)`` (epoch seconds): the first ``limit``, oldest
+        first, and the in/out totals over the whole range."""
+        with self._read_lock:
+            return events.crossings(self._require_reader(), camera, line, since, until, limit)
 
     def row_count(self) -> int:
         with self._read_lock:

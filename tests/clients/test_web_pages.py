@@ -202,8 +202,8 @@ def test_viewer_and_dashboard_recover_after_the_daemon_restarts(new_page: Any, d
     states = poll(page, f"{PLAYER}.state", lambda v: v[-1] == "playing", 30)
     assert states[-1] == "playing", states[-3:]
     t0 = page.evaluate(f"{PLAYER}.video.currentTime")
-    time.sleep(1.2)
-    assert page.evaluate(f"{PLAYER}.video.currentTime") > t0 + 0.5
+    played = poll(page, f"{PLAYER}.video.currentTime", lambda v: v[-1] > t0 + 0.5, 20)
+    assert played[-1] > t0 + 0.5, (t0, played[-3:])
     assert page.evaluate(f"{PLAYER}.stats.connects") >= 2
     counts = poll(
         page, "document.querySelector('[data-count-for=cam0]').textContent", lambda v: is_number(v[-1]), 10

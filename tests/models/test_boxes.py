@@ -17,6 +17,7 @@ from models.boxes import (
     canonical_boxes,
     normalize_angle,
     radial_angle,
+    snap_to_radial,
 )
 
 finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
@@ -103,3 +104,19 @@ def test_radial_angle_points_away_from_the_centre() -> None:
     angles = radial_angle(cx, cy, 100.0, 100.0)
     # Below or above the centre the body runs along y (angle 0); to the right along x (-90 == 90).
     assert angles.tolist() == pytest.approx([0.0, -90.0, 0.0], abs=1e-5)
+
+
+def test_snap_to_radial_turns_only_boxes_away_from_the_centre() -> None:
+    boxes = torch.tensor(
+        [
+            [150.0, 100.0, 10.0, 20.0, 30.0],  # right of the centre (100, 100): h horizontal
+            [100.0, 160.0, 10.0, 20.0, 30.0],  # below it: h vertical
+            [103.0, 101.0, 10.0, 20.0, 30.0],  # within 0.15 of the radius 100: left alone
+        ]
+    )
+    out = snap_to_radial(boxes, 100.0, 100.0, 100.0)
+    assert out[:, :4].equal(boxes[:, :4])
+    assert abs(abs(float(out[0, 4])) - 90.0) < 1e-4
+    assert abs(float(out[1, 4])) < 1e-4
+    assert float(out[2, 4]) == 30.0
+    assert float(boxes[0, 4]) == 30.0  # the input is not changed

@@ -63,14 +63,22 @@ def make_tiny_weights(path: Path, *, input_size: int = 128, conf_threshold: floa
     return path
 
 
-def make_constant_weights(path: Path, *, input_size: int = 128, level: int = 2) -> Path:
+def make_constant_weights(
+    path: Path, *, input_size: int = 128, level: int = 2, score: float | None = None
+) -> Path:
     """``sarm-tiny`` whose heads ignore the image: one confident box per cell of ``level`` (anchor 0).
 
     Every frame gives the same boxes, a grid of upright anchor-sized boxes at the cell centres of
     that level (stride 8, 16 or 32 input pixels), scaled to the frame: a real detector with a known,
-    non-zero count for tests of the pipeline's mechanics (batching, ROI, history).
+    non-zero count for tests of the pipeline's mechanics (batching, ROI, history). ``score`` in
+    ``(0, 1)``: the boxes' score (default about 0.998; 0: no box at all); the weights' counting
+    threshold is 0.5.
     """
+    import math
+
     import torch
+
+    logit = 6.0 if score is None else -20.0 if score <= 0 else math.log(score / (1.0 - score))
 
     from models.net import build_model
     from models.weights import WeightsMeta, save_weights
@@ -84,7 +92,7 @@ def make_constant_weights(path: Path, *, input_size: int = 128, level: int = 2) 
             bias.zero_()
             bias[:, 5] = -20.0
             if k == level:
-                bias[0, 5] = 6.0
+                bias[0, 5] = logit
     save_weights(path, model, WeightsMeta.for_model(model, conf_threshold=0.5))
     return path
 

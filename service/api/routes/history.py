@@ -1,4 +1,5 @@
-"""``GET /api/v1/cameras/{id}/history``: the count time series from the history store."""
+"""``GET /api/v1/cameras/{id}/history``: the count time series from the history store; the time range
+query (``since``, ``until``, ``limit``) that the zone and line history routes share."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from service.api.deps import Camera, Context
 from service.api.errors import ApiError
 from service.api.schemas import HistoryDoc, HistoryPointDoc, error_responses
 from service.errors import StoreError
-from service.types import iso_utc
+from service.types import HistoryReader, iso_utc
 
 router = APIRouter(prefix="/api/v1/cameras", tags=["history"])
 
@@ -29,6 +30,40 @@ def parse_time(name: str, text: str) -> float:
         raise ApiError(422, "invalid_time", str(err)) from None
 
 
+Since = Annotated[
+    str | None,
+    Query(
+        description="Start (inclusive): ISO 8601 or epoch seconds; default until - 1 h.",
+        examples=["2026-01-01T11:00:00Z"],
+    ),
+]
+Until = Annotated[
+    str | None,
+    Query(description="End (exclusive): ISO 8601 or epoch seconds; default now.", examples=["1767268800"]),
+]
+Limit = Annotated[int, Query(ge=1, le=MAX_LIMIT, description="Most points returned.")]
+RowLimit = Annotated[int, Query(ge=1, le=MAX_LIMIT, description="Most rows returned (oldest first).")]
+
+
+def time_range(since: str | None, until: str | None) -> tuple[float, float]:
+    """``[start, end)`` in epoch seconds from the query (default: the last hour); 422 when a time is
+    malformed (``invalid_time``) or ``since`` is not before ``until`` (``invalid_range``)."""
+    end = parse_time("until", until) if until is not None else time.time()
+    start = parse_time("since", since) if since is not None else end - DEFAULT_WINDOW_S
+    if start >= end:
+        raise ApiError(
+            422, "invalid_range", f"since ({iso_utc(start)}) must be before until ({iso_utc(end)})"
+        )
+    return start, end
+
+
+def history_of(ctx: Context) -> HistoryReader:
+    """The history store; 503 ``history_unavailable`` when it is disabled."""
+    if ctx.history is None:
+        raise ApiError(503, "history_unavailable", "the history store is disabled")
+    return ctx.history
+
+
 @router.get(
     "/{camera_id}/history",
     operation_id="get_history",
@@ -38,38 +73,21 @@ def parse_time(name: str, text: str) -> float:
 async def get_history(
     cam: Camera,
     ctx: Context,
-    since: Annotated[
-        str | None,
-        Query(
-            description="Start (inclusive): ISO 8601 or epoch seconds; default until - 1 h.",
-            examples=["2026-01-01T11:00:00Z"],
-        ),
-    ] = None,
-    until: Annotated[
-        str | None,
-        Query(
-            description="End (exclusive): ISO 8601 or epoch seconds; default now.", examples=["1767268800"]
-        ),
-    ] = None,
+    since: Since = None,
+    until: Until = None,
     step: Annotated[
         float | None,
         Query(
             gt=0, le=86_400 * 366, description="Seconds per bucket (mean, min, max); raw rows when absent."
         ),
     ] = None,
-    limit: Annotated[int, Query(ge=1, le=MAX_LIMIT, description="Most points returned.")] = 1000,
+    limit: Limit = 1000,
 ) -> HistoryDoc:
     """Counts over ``[since, until)``, optionally downsampled into ``step``-second buckets."""
-    end = parse_time("until", until) if until is not None else time.time()
-    start = parse_time("since", since) if since is not None else end - DEFAULT_WINDOW_S
-    if start >= end:
-        raise ApiError(
-            422, "invalid_range", f"since ({iso_utc(start)}) must be before until ({iso_utc(end)})"
-        )
-    if ctx.history is None:
-        raise ApiError(503, "history_unavailable", "the history store is disabled")
+    start, end = time_range(since, until)
+    history = history_of(ctx)
     try:  # SQLite blocks: off the event loop
-        points = await run_in_threadpool(ctx.history.query, cam.info.id, start, end, step, limit)
+        points = await run_in_threadpool(history.query, cam.info.id, start, end, step, limit)
     except StoreError as err:
         raise ApiError(503, "history_unavailable", str(err)) from err
     return HistoryDoc(

@@ -108,7 +108,9 @@ def test_detector_boxes_in_original_pixels_and_turn_with_the_frame() -> None:
     meta = WeightsMeta(
         "marks", "none", 128, [[list(MarkReader.ANCHOR)], [[32.0, 64.0]], [[64.0, 128.0]]], [8, 16, 32]
     )
-    detector = Detector(MarkReader(), meta, input_size=128, conf_threshold=0.5, nms_threshold=0.3)
+    detector = Detector(
+        MarkReader(), meta, input_size=128, conf_threshold=0.5, nms_threshold=0.3, radial_angles=False
+    )
     # 256 x 128: letterboxed at scale 1/2 with 32 rows of padding above and below.
     frame = _marked_frame(256, 128, head=(80, 20), feet=(104, 60))
     # Block centres: pixel edges at integers, so the 2x2 block at (80, 20) is centred on (81, 21).
@@ -131,10 +133,32 @@ def test_detector_boxes_in_original_pixels_and_turn_with_the_frame() -> None:
     np.testing.assert_array_equal(both[1].boxes, turned.boxes)
 
 
+def test_detector_gives_boxes_away_from_the_centre_the_radial_angle() -> None:
+    meta = WeightsMeta(
+        "marks", "none", 128, [[list(MarkReader.ANCHOR)], [[32.0, 64.0]], [[64.0, 128.0]]], [8, 16, 32]
+    )
+    detector = Detector(MarkReader(), meta, input_size=128, conf_threshold=0.5, nms_threshold=0.3)
+    # A person drawn across the radial direction, up and left of the centre (128, 64) of a 256 x 128 frame.
+    frame = _marked_frame(256, 128, head=(80, 20), feet=(104, 60))
+    found = detector.detect(frame).boxes[0]
+    own = _person(np.array([81.0, 21.0]), np.array([105.0, 61.0]))
+    np.testing.assert_allclose(found[:4], own[:4], atol=1e-3)  # only the angle changes
+    dx, dy = own[0] - 128.0, own[1] - 64.0
+    radial = (math.degrees(math.atan2(-dx, dy)) + 90.0) % 180.0 - 90.0  # h axis along (dx, dy)
+    assert abs(radial - own[4]) > 20.0
+    _same_box(found, np.array([*own[:4], radial]))
+    # At the centre there is no radial direction: the predicted angle stays.
+    centred = _marked_frame(256, 128, head=(122, 54), feet=(128, 70))
+    box = detector.detect(centred).boxes[0]
+    _same_box(box, _person(np.array([123.0, 55.0]), np.array([129.0, 71.0])))
+
+
 @pytest.mark.slow
 def test_detector_batch_matches_single_frames_of_different_sizes(overfitted_tiny) -> None:
     model, _ = overfitted_tiny
-    detector = Detector.from_model(model, input_size=SCENE_SIZE, conf_threshold=0.3, nms_threshold=0.3)
+    detector = Detector.from_model(  # the drawn people are not radial: the model's own angles
+        model, input_size=SCENE_SIZE, conf_threshold=0.3, nms_threshold=0.3, radial_angles=False
+    )
     a = draw_scene(SCENE_BOXES[0])
     b = cv2.resize(
         draw_scene(SCENE_BOXES[1]), (2 * SCENE_SIZE, 2 * SCENE_SIZE), interpolation=cv2.INTER_LINEAR
@@ -172,7 +196,9 @@ def test_detector_thresholds_travel_with_the_weights(tmp_path: Path) -> None:
 def test_detector_low_threshold_decodes_and_maps_every_box(tmp_path: Path) -> None:
     torch.manual_seed(0)
     model = build_model("sarm-tiny").eval()
-    detector = Detector.from_model(model, input_size=128, conf_threshold=0.0, nms_threshold=1.01)
+    detector = Detector.from_model(  # the decoded angles themselves, not the radial ones
+        model, input_size=128, conf_threshold=0.0, nms_threshold=1.01, radial_angles=False
+    )
     frame = np.random.default_rng(1).integers(0, 255, (200, 100, 3), dtype=np.uint8)
     found = detector.detect(frame)
     assert len(found) == 3 * (16 * 16 + 8 * 8 + 4 * 4)  # nothing suppressed at IoU threshold > 1

@@ -11,7 +11,7 @@ DOOR = Line("door", (100.0, 200.0), (300.0, 200.0), in_side="right")  # looking 
 
 
 def _walk(counter: LineCounter, ys: list[float], x: float = 200.0, tid: int = 1) -> list[str]:
-    out = []
+    out: list[str] = []
     for y in ys:
         out += [c.direction for c in counter.update(np.array([tid]), np.array([[x, y]]))]
     return out
@@ -108,3 +108,42 @@ def test_circle_zone_and_bad_zones() -> None:
         Zone("z")
     with pytest.raises(ValueError, match="3 points"):
         Zone("z", polygon=((0.0, 0.0), (1.0, 1.0)))
+
+
+def test_a_path_just_beyond_the_end_counts_within_the_margin() -> None:
+    # a box centre passes 10 px beyond the end of a 200 px door line (someone close to the jamb)
+    counter = LineCounter(DOOR, hysteresis=5.0)  # end_margin 0.1: 20 px either end
+    assert _walk(counter, [170, 190, 210, 230], x=310.0) == ["in"]
+    strict = LineCounter(DOOR, hysteresis=5.0, end_margin=0.0)
+    assert _walk(strict, [170, 190, 210, 230], x=310.0) == []
+    assert _walk(LineCounter(DOOR, hysteresis=5.0), [170, 190, 210, 230], x=330.0) == []  # 30 px out
+
+
+def test_a_person_dithering_on_the_line_counts_at_most_one_net_crossing() -> None:
+    # someone stops on the door line; their box centre swings with their posture, now and then a
+    # single frame beyond the dead band on the other side: with min_frames 2 it counts only the
+    # one real entry
+    counter = LineCounter(DOOR, hysteresis=5.0, min_frames=2)
+    rng = np.random.default_rng(4)
+    ys = [150.0, 170.0, 190.0]
+    for k in range(60):
+        ys.append(200 + rng.uniform(-4.5, 4.5) if k % 9 else (194.0 if k % 18 else 207.0))
+    assert _walk(counter, ys) == []  # not settled on the in side for two frames: no count
+    assert _walk(counter, [210, 225, 240, 203, 197, 209, 230]) == ["in"]
+    assert (counter.total_in, counter.total_out) == (1, 0)
+
+
+def test_crossing_report_uses_the_end_margin() -> None:
+    from models.track.evaluate import FrameTracks
+    from models.track.files import crossing_report
+
+    doc = {
+        "images": [{"width": 400}],
+        "lines": [{"id": "door", "points": [[100, 200], [300, 200]], "in_side": "right"}],
+        "crossings": [{"line": "door", "person_id": 1, "direction": "in", "frame": 2}],
+    }
+    # the track's centre passes 10 px beyond the line's end at (300, 200)
+    dt: list[FrameTracks] = [([1], np.array([[310.0, y, 20.0, 40.0, 0.0]])) for y in (170, 190, 210, 230)]
+    report = crossing_report(doc, dt)
+    assert (report.found, report.extra) == (1, 0)
+    assert crossing_report(doc, dt, end_margin=0.0).found == 0

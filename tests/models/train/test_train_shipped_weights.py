@@ -10,20 +10,20 @@ from models.eval import evaluate
 from models.synth import SceneConfig, SceneRenderer
 
 AP50_BAR = 0.4
-"""The shipped model (version 4) measured AP50 0.80 on 200 held-out rendered frames and 0.64 on
-exactly these four frames, count MAE 1.25 (models/weights/README.md); the bars leave a margin for
-platform differences."""
+"""The shipped model (``sarm-nanodet`` version 3) measured AP50 0.66 on 200 held-out rendered
+frames (models/weights/README.md); the bars leave a margin for platform differences and for these
+four frames alone."""
 
 
 def test_default_weights_are_small_and_carry_their_recipe() -> None:
     assert DEFAULT_WEIGHTS.stat().st_size < 30 * 1024 * 1024
     detector = load_detector()
     meta = detector.meta
-    assert meta.variant == "sarm-mobilenetv2"
+    assert meta.variant == "sarm-nanodet"
     assert meta.input_size % 32 == 0
     assert 0.0 < meta.conf_threshold < 1.0
     assert meta.recipe["command"].startswith("occupancy train ")
-    assert meta.metrics["test_ap50"] > 0.6 and meta.metrics["testcur_ap50"] > 0.6
+    assert meta.metrics["test_ap50"] > 0.6 and meta.metrics["test_dark_ap50"] > 0.5
 
 
 def test_default_weights_detect_people_on_a_fresh_rendered_frame() -> None:
@@ -43,4 +43,4 @@ def test_default_weights_detect_people_on_a_fresh_rendered_frame() -> None:
     result = evaluate(Dataset(images, annotations), detections, conf=detector.conf_threshold)
     assert result.gt > 10
     assert result.ap50 is not None and result.ap50 > AP50_BAR
-    assert result.count_mae is not None and result.count_mae < 4.0  # measured 1.25
+    assert result.count_mae is not None and result.count_mae < 4.0

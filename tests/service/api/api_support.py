@@ -19,7 +19,7 @@ from service.api.server import ApiServer
 from service.config.model import HttpConfig
 from service.hub import Hub
 from service.synthetic_feed import SyntheticFeed, synthetic_hub
-from service.types import CameraId, HistoryPoint
+from service.types import CameraId, CrossingHistory, HistoryPoint, VisitHistory
 
 WIDTH, HEIGHT = 320, 240
 
@@ -52,6 +52,17 @@ class MemoryHistory:
             )
             for start, b in sorted(buckets.items())
         ][:limit]
+
+    def zone_visits(
+        self, camera: CameraId, zone: str, since: float, until: float, limit: int = 10_000
+    ) -> VisitHistory:
+        """No visits kept here (the real store's are tested over HTTP in test_api_zone_line_history)."""
+        return VisitHistory((), 0, 0.0, 0.0)
+
+    def line_crossings(
+        self, camera: CameraId, line: str, since: float, until: float, limit: int = 10_000
+    ) -> CrossingHistory:
+        return CrossingHistory((), 0, 0)
 
 
 @dataclass

@@ -16,7 +16,8 @@ STREAMING = {"get_mjpeg_stream"}  # never ends by design; covered by its own tes
 # rightly 422, so the check that every schema-valid request succeeds is left out there.
 # LL-HLS: `_HLS_part` without `_HLS_msn`, or a segment too far ahead, is 400 by the HLS spec
 # (RFC 8216bis, 6.2.5.2), which a schema cannot say either.
-SEMANTIC_REFUSALS = {"get_history", "get_hls_playlist"}
+# A zone or line id the schema allows is 404 unless the camera has it (these cameras have none).
+SEMANTIC_REFUSALS = {"get_history", "get_hls_playlist", "get_zone_history", "get_line_history"}
 
 
 def fuzz(operation: Any, base_url: str, headers: dict[str, str], excluded: list[Any]) -> Callable[[], None]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 
@@ -131,10 +132,12 @@ def test_every_frame_is_annotated_encoded_and_published(constant_detector) -> No
     )
     pipeline.start()
     try:
-        for i in range(12):
-            pipeline.mailbox("a").put(frame(i))
-            time.sleep(1 / 15)
-        wait_until(lambda: len(samples) >= 12, 10)
+        start, wall = time.monotonic(), time.time()
+        for i in range(12):  # each frame waits for the last one's sample: a loaded machine drops none
+            at = i / 15  # a 15 fps camera's times, whatever the machine's load
+            f = dataclasses.replace(frame(i), arrival=start + at, timestamp=wall + at)
+            pipeline.mailbox("a").put(f)
+            wait_until(lambda i=i: len(samples) > i, 10)
     finally:
         pipeline.stop()
     assert format_before_first_sample == [True]
@@ -158,6 +161,7 @@ def test_every_frame_is_annotated_encoded_and_published(constant_detector) -> No
 def test_a_failing_detector_is_contained(constant_detector) -> None:  # type: ignore[no-untyped-def]
     class Flaky:
         calls = 0
+        conf_threshold = constant_detector.conf_threshold
 
         def detect_batch(self, frames):  # type: ignore[no-untyped-def]
             self.calls += 1

@@ -26,6 +26,8 @@ STAMP = 1_700_000_000.0
 class ScriptedDetector:
     """Returns ``schedule[i]`` boxes on pass ``i``; past the schedule it blocks until ``release``."""
 
+    conf_threshold = 0.5  # the boxes score 0.9 whatever the floor
+
     def __init__(self, schedule: list[int]) -> None:
         self.schedule = schedule
         self.calls = 0

@@ -75,7 +75,7 @@ def test_camera_tracking_counts_a_door_and_keeps_restored_totals() -> None:
         "id": "a", "source": "x",
         "lines": [{"id": "door", "points": [[100, 200], [300, 200]], "in_side": "right"}],
     })  # fmt: skip
-    tracking = CameraTracking.from_config(camera, 640, 480)
+    tracking = CameraTracking.from_config(camera, 640, 480, 0.5)
     tracking.restore_totals({"door": (7, 3), "gone": (1, 1)})
     crossings = []
     for k, y in enumerate(range(150, 260, 10)):  # one person walks down through the door (in)
@@ -87,7 +87,7 @@ def test_camera_tracking_counts_a_door_and_keeps_restored_totals() -> None:
 
 def test_camera_tracking_holds_a_missed_track() -> None:
     camera = CameraConfig.model_validate({"id": "a", "source": "x", "tracking": {"hold_passes": 2}})
-    tracking = CameraTracking.from_config(camera, 640, 480)
+    tracking = CameraTracking.from_config(camera, 640, 480, 0.5)
     for _ in range(3):
         tracking.step(_boxes((200, 200)), np.array([0.9]), 0.0)
     held = [len(tracking.step(_boxes(), np.zeros(0), 0.0).held) for _ in range(4)]
@@ -123,7 +123,7 @@ def test_ids_trails_lines_and_zones_are_drawn() -> None:
     placement = fit((320, 320), (320, 320))
     blank = np.zeros((320, 320, 3), np.uint8)
     assert not draw_tracks(blank.copy(), placement, None, camera)[150:170, 60:100].any()  # no tracks: no id
-    tracking = CameraTracking.from_config(camera, 320, 320)
+    tracking = CameraTracking.from_config(camera, 320, 320, 0.5)
     for k in range(4):
         step = tracking.step(_boxes((80 + 5 * k, 160)), np.array([0.9]), float(k))
     overlay = Overlay(_boxes((95, 160)), np.array([True]), 1, 3, None, step.track_ids,
