@@ -197,44 +197,11 @@ def load_detector(
             "or pass a weights file"
         )
     if path.suffix == ".onnx":
-        return _load_onnx(
-            path,
-            variant,
-            input_size,
-            device,
-            backend,
-            conf_threshold,
-            nms_threshold,
-            mask_disc,
-            box_merge,
-            radial_angles,
-        )
-    state, meta = load_weights(path, expect_variant=variant)
-    try:
-        model = build_model(meta.variant, attention=meta.attention, input_size=meta.input_size)
-        model.load_state_dict(state, strict=True)
-    except (ValueError, RuntimeError) as err:
-        raise WeightsError(
-            f"{path}: does not fit variant {meta.variant!r}: {' '.join(str(err).split())[:200]}"
-        ) from None
-    size = input_size or meta.input_size
-    backend_ = make_backend(backend, model, size, device)
-    return _detector(backend_, meta, size, conf_threshold, nms_threshold, mask_disc, box_merge, radial_angles)
-
-
-def _detector(
-    backend: Backend,
-    meta: WeightsMeta,
-    size: int,
-    conf_threshold: float | None,
-    nms_threshold: float | None,
-    mask_disc: bool,
-    box_merge: bool,
-    radial_angles: bool,
-) -> Detector:
-    """A ``Detector`` over ``backend``; thresholds left ``None`` come from the weights' ``meta``."""
+        backend_, meta, size = _load_onnx(path, variant, input_size, device, backend)
+    else:
+        backend_, meta, size = _load_torch(path, variant, input_size, device, backend)
     return Detector(
-        backend,
+        backend_,
         meta,
         input_size=size,
         conf_threshold=meta.conf_threshold if conf_threshold is None else conf_threshold,
@@ -245,18 +212,26 @@ def _detector(
     )
 
 
+def _load_torch(
+    path: Path, variant: str | None, input_size: int | None, device: str, backend: str
+) -> tuple[Backend, WeightsMeta, int]:
+    """The backend running a ``.pt`` weights file, its metadata and the input size to run at."""
+    state, meta = load_weights(path, expect_variant=variant)
+    try:
+        model = build_model(meta.variant, attention=meta.attention, input_size=meta.input_size)
+        model.load_state_dict(state, strict=True)
+    except (ValueError, RuntimeError) as err:
+        raise WeightsError(
+            f"{path}: does not fit variant {meta.variant!r}: {' '.join(str(err).split())[:200]}"
+        ) from None
+    size = input_size or meta.input_size
+    return make_backend(backend, model, size, device), meta, size
+
+
 def _load_onnx(
-    path: Path,
-    variant: str | None,
-    input_size: int | None,
-    device: str,
-    backend: str,
-    conf_threshold: float | None,
-    nms_threshold: float | None,
-    mask_disc: bool,
-    box_merge: bool,
-    radial_angles: bool,
-) -> Detector:
+    path: Path, variant: str | None, input_size: int | None, device: str, backend: str
+) -> tuple[Backend, WeightsMeta, int]:
+    """The ONNX Runtime backend running an exported file, its metadata and its input size."""
     from models.backends.onnxruntime_backend import OnnxRuntimeBackend
     from models.export import onnx_input_size, read_onnx_meta
 
@@ -270,5 +245,4 @@ def _load_onnx(
     size = onnx_input_size(path)
     if input_size is not None and input_size != size:
         raise WeightsError(f"{path}: exported for input size {size}, not {input_size}; re-export it")
-    backend_ = OnnxRuntimeBackend(path, device=device)
-    return _detector(backend_, meta, size, conf_threshold, nms_threshold, mask_disc, box_merge, radial_angles)
+    return OnnxRuntimeBackend(path, device=device), meta, size

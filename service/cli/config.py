@@ -80,11 +80,10 @@ def _where(path: str, loc: tuple[str | int, ...]) -> str:
     """``FILE:LINE:COL`` of the node at ``loc`` in the configuration file (``FILE`` when not found)."""
     import yaml
 
-    from service.config.load import find_node, read_config_text
+    from service.config.load import find_node, node_location, read_config_text
 
     try:
         root = yaml.compose(read_config_text(path), Loader=yaml.SafeLoader)
     except yaml.YAMLError:
         return path
-    node = find_node(root, loc) if root is not None else None
-    return path if node is None else f"{path}:{node.start_mark.line + 1}:{node.start_mark.column + 1}"
+    return node_location(path, find_node(root, loc) if root is not None else None)

@@ -91,15 +91,18 @@ def describe_error(err: ValidationError, root: yaml.Node | None, source: str) ->
     loc = tuple(first.get("loc", ()))
     dotted = dotted_path(loc)
     node = find_node(root, loc, key=first.get("type") == "extra_forbidden") if root is not None else None
-    where = (
-        f"{source}:{node.start_mark.line + 1}:{node.start_mark.column + 1}" if node is not None else source
-    )
+    where = node_location(source, node)
     message = first.get("msg", "invalid value")
     if first.get("type") == "extra_forbidden":
         message = "unknown key"
     elif first.get("type") == "missing":
         message = "required key is missing"
     return f"{where}: {dotted or '(top level)'}: {message}"
+
+
+def node_location(source: str, node: yaml.Node | None) -> str:
+    """``source:line:col`` of ``node`` (1-based), or ``source`` alone without one."""
+    return source if node is None else f"{source}:{node.start_mark.line + 1}:{node.start_mark.column + 1}"
 
 
 def dotted_path(loc: Sequence[Any]) -> str:

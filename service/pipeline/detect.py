@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from models.track import Visit
 from service.config.model import CameraConfig
 from service.hub import CameraHub
 from service.pipeline.count import MedianSmoother, inside_roi
@@ -69,6 +70,11 @@ class CameraSlot:
 
 
 SnapshotSink = Callable[[CountSnapshot], None]
+
+
+def _visits_in(visits: Sequence[Visit], zone: str) -> tuple[tuple[int, float, float], ...]:
+    """``(track id, entered, left)`` (seconds) of the ``visits`` that ended in ``zone``."""
+    return tuple((v.track_id, v.enter_s, v.exit_s) for v in visits if v.zone == zone)
 
 
 class DetectWorker:
@@ -200,10 +206,9 @@ class DetectWorker:
             if not visits:
                 continue
             zones = tuple(
-                ZoneFigure(zone.id, 0, 0.0, 0.0, (),
-                           tuple((v.track_id, v.enter_s, v.exit_s) for v in visits if v.zone == zone.id))
+                ZoneFigure(zone.id, 0, 0.0, 0.0, (), _visits_in(visits, zone.id))
                 for zone in slot.config.zones
-            )  # fmt: skip
+            )
             snapshot = dataclasses.replace(latest, zones=zones, lines=())
             for sink in self.sinks:
                 try:
@@ -217,11 +222,10 @@ class DetectWorker:
             return ()
         return tuple(
             ZoneFigure(
-                z.zone, z.count, z.mean_dwell_s, z.max_dwell_s, z.track_ids,
-                tuple((v.track_id, v.enter_s, v.exit_s) for v in step.visits if v.zone == z.zone),
+                z.zone, z.count, z.mean_dwell_s, z.max_dwell_s, z.track_ids, _visits_in(step.visits, z.zone)
             )
             for z in step.zones
-        )  # fmt: skip
+        )
 
     @staticmethod
     def _lines(step: TrackStep | None) -> tuple[LineFigure, ...]:

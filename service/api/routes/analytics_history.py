@@ -8,13 +8,11 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Path
 from pydantic import BaseModel, ConfigDict, Field
-from starlette.concurrency import run_in_threadpool
 
 from service.api.deps import Camera, Context
 from service.api.errors import ApiError
-from service.api.routes.history import RowLimit, Since, Until, history_of, time_range
+from service.api.routes.history import RowLimit, Since, Until, read_history, time_range
 from service.api.schemas import error_responses, example
-from service.errors import StoreError
 from service.types import SCHEMA_VERSION, iso_utc
 
 router = APIRouter(prefix="/api/v1/cameras", tags=["history"])
@@ -145,11 +143,7 @@ async def get_zone_history(
     if zone_id not in cam.info.zones:
         raise ApiError(404, "unknown_zone", f"camera {cam.info.id!r} has no zone {zone_id!r}")
     start, end = time_range(since, until)
-    history = history_of(ctx)
-    try:  # SQLite blocks: off the event loop
-        found = await run_in_threadpool(history.zone_visits, cam.info.id, zone_id, start, end, limit)
-    except StoreError as err:
-        raise ApiError(503, "history_unavailable", str(err)) from err
+    found = await read_history(ctx, lambda h: h.zone_visits(cam.info.id, zone_id, start, end, limit))
     return ZoneHistoryDoc(
         camera=cam.info.id,
         zone=zone_id,
@@ -191,11 +185,7 @@ async def get_line_history(
     if line_id not in cam.info.lines:
         raise ApiError(404, "unknown_line", f"camera {cam.info.id!r} has no line {line_id!r}")
     start, end = time_range(since, until)
-    history = history_of(ctx)
-    try:  # SQLite blocks: off the event loop
-        found = await run_in_threadpool(history.line_crossings, cam.info.id, line_id, start, end, limit)
-    except StoreError as err:
-        raise ApiError(503, "history_unavailable", str(err)) from err
+    found = await read_history(ctx, lambda h: h.line_crossings(cam.info.id, line_id, start, end, limit))
     return LineHistoryDoc(
         camera=cam.info.id,
         line=line_id,

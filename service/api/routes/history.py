@@ -4,7 +4,8 @@ query (``since``, ``until``, ``limit``) that the zone and line history routes sh
 from __future__ import annotations
 
 import time
-from typing import Annotated
+from collections.abc import Callable
+from typing import Annotated, TypeVar
 
 from fastapi import APIRouter, Query
 from starlette.concurrency import run_in_threadpool
@@ -17,6 +18,7 @@ from service.errors import StoreError
 from service.types import HistoryReader, iso_utc
 
 router = APIRouter(prefix="/api/v1/cameras", tags=["history"])
+T = TypeVar("T")
 
 DEFAULT_WINDOW_S = 3600.0
 MAX_LIMIT = 10_000
@@ -57,11 +59,15 @@ def time_range(since: str | None, until: str | None) -> tuple[float, float]:
     return start, end
 
 
-def history_of(ctx: Context) -> HistoryReader:
-    """The history store; 503 ``history_unavailable`` when it is disabled."""
+async def read_history(ctx: Context, read: Callable[[HistoryReader], T]) -> T:
+    """``read(store)`` off the event loop (SQLite blocks); 503 ``history_unavailable`` when the store
+    is disabled or the read fails."""
     if ctx.history is None:
         raise ApiError(503, "history_unavailable", "the history store is disabled")
-    return ctx.history
+    try:
+        return await run_in_threadpool(read, ctx.history)
+    except StoreError as err:
+        raise ApiError(503, "history_unavailable", str(err)) from err
 
 
 @router.get(
@@ -85,11 +91,7 @@ async def get_history(
 ) -> HistoryDoc:
     """Counts over ``[since, until)``, optionally downsampled into ``step``-second buckets."""
     start, end = time_range(since, until)
-    history = history_of(ctx)
-    try:  # SQLite blocks: off the event loop
-        points = await run_in_threadpool(history.query, cam.info.id, start, end, step, limit)
-    except StoreError as err:
-        raise ApiError(503, "history_unavailable", str(err)) from err
+    points = await read_history(ctx, lambda h: h.query(cam.info.id, start, end, step, limit))
     return HistoryDoc(
         camera=cam.info.id,
         since=iso_utc(start),
