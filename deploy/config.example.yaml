@@ -43,9 +43,23 @@ cameras:                          # the cameras; ids must be unique
                                   # tracks: confirmed tracks inside the ROI (steadier)
       hold_passes: 5              # count tracks: a track missed this many passes still counts
       confirm_hits: 2             # matched passes before a new track is confirmed (and gets an id)
+      appearance: true            # colours under each box: a lost track is not taken by other clothes
       max_lost: 30                # passes a track survives unseen before it is dropped
       line_hysteresis_px: 6.0     # dead band either side of a line: jitter in it never counts
       zone_exit_after_s: 2.0      # unseen this long: the person has left the zone
+    adaptation:                   # site adaptation in the background (service.adaptation): the daemon
+                                  # collects this camera's frames, runs `occupancy adapt` on them at
+                                  # nice 19 and switches the camera to the result if it agrees better
+                                  # with the teacher; files in {data_dir}/adaptation/{id}/
+      enabled: false              # off by default: it uses idle CPU for `minutes` (and ~1 s a frame)
+      frames: 120                 # distinct frames to collect first (a fifth are held back to check)
+      interval_s: 30              # seconds between collected frames (120 frames: one hour)
+      min_change: 2.0             # a frame this close to the last one kept (mean grey levels) is skipped
+      minutes: 30                 # fine-tuning budget
+      threads: 1                  # threads of the adaptation process
+      nice: 19                    # its niceness (19: only CPU the daemon leaves)
+      min_gain: 0.02              # AP50 agreement gain needed to use the adapted weights
+      repeat_h: 0                 # adapt again with fresh frames after this many hours (0: once)
   - id: meeting
     source: /var/lib/occupancy/meeting.mp4
     loop: true

@@ -7,6 +7,7 @@ it down in reverse order (sources, pipeline, publishers, API, then the history f
 
 from __future__ import annotations
 
+import functools
 import importlib
 import importlib.util
 import logging
@@ -21,6 +22,7 @@ from types import FrameType
 from typing import Any
 
 from clients.backoff import Backoff
+from service.adaptation import SiteAdapter
 from service.config.load import resolve_token
 from service.config.model import DaemonConfig
 from service.errors import OccupancyError, StoreError, UsageError
@@ -134,6 +136,8 @@ class Daemon:
         self.http_port: int | None = None
         self.api_server: Any = None
         self.weights_watcher: WeightsWatcher | None = None
+        self.adapters: dict[str, SiteAdapter] = {}
+        """Background site adaptation of each camera with ``adaptation.enabled`` (``service.adaptation``)."""
         self.zenoh: Any = None
         self.rtsp: Any = None
         """The RTSP publisher (``service.publishers.rtsp.RtspPublisher``) once serving, else None."""
@@ -147,6 +151,9 @@ class Daemon:
         cfg.http.token = resolve_token(cfg.http)  # the environment's wins, as in the API; never printed
         detector = self._detector or load_configured_detector(cfg)
         own = {c.id: load_configured_detector(cfg, c.weights) for c in self.cameras if c.weights is not None}
+        self.adapters = self._site_adapters()
+        for camera_id, adapter in self.adapters.items():  # an adapting camera has its own detector
+            own[camera_id] = load_configured_detector(cfg, adapter.weights_to_run())
         self._start_store()
         sinks = [self.store.record] if self.store is not None else []
         self.pipeline = Pipeline(
@@ -175,6 +182,7 @@ class Daemon:
         for reader in self.readers:
             reader.start()
         self.watchdog.start()
+        self._start_adapters()
         self._started = True
         try:
             if cfg.zenoh.enabled:
@@ -196,6 +204,7 @@ class Daemon:
         """Watch the weights files in use (``service.reload``) unless a detector was passed in."""
         assert self.pipeline is not None
         files = {c.id: c.weights for c in self.cameras if c.weights is not None}
+        files.update({camera_id: adapter.init for camera_id, adapter in self.adapters.items()})
         if self._detector is None and self.config.model.detector == "sarm":
             from models.detector import DEFAULT_WEIGHTS
 
@@ -204,6 +213,8 @@ class Daemon:
             return
 
         def load(key: str, path: Path) -> BatchDetector:
+            if key in self.adapters:  # its adapted weights while they belong to this file
+                path = self.adapters[key].weights_to_run(path)
             return load_configured_detector(self.config, path if key else None)
 
         self.weights_watcher = WeightsWatcher(files, load, self.pipeline.detect.swap)
@@ -214,6 +225,31 @@ class Daemon:
         """Reload every weights file in use now (what SIGHUP does)."""
         if self.weights_watcher is not None:
             self.weights_watcher.reload()
+
+    def _site_adapters(self) -> dict[str, SiteAdapter]:
+        """A ``SiteAdapter`` for each camera with ``adaptation.enabled``, in ``{data_dir}/adaptation/{id}``."""
+        from models.detector import DEFAULT_WEIGHTS
+
+        adapters = {}
+        for c in self.cameras:
+            if c.adaptation.enabled:
+                init = c.weights or self.config.model.weights or DEFAULT_WEIGHTS
+                folder = self.config.data_dir / "adaptation" / c.id
+                adapters[c.id] = SiteAdapter(c.id, c.adaptation, folder, init)
+        return adapters
+
+    def _start_adapters(self) -> None:
+        assert self.pipeline is not None
+        for camera_id, adapter in self.adapters.items():
+            cam = self.hub.get(camera_id)
+            assert cam is not None
+            adapter.start(
+                cam,
+                self.pipeline.mailbox(camera_id),
+                functools.partial(load_configured_detector, self.config),
+                functools.partial(self.pipeline.detect.swap, camera_id),
+            )
+            self._parts.append(_Part("adaptation", adapter.stop))
 
     def _stored_line_totals(self) -> dict[str, dict[str, tuple[int, int]]]:
         """The counting lines' in/out totals from the history database (empty when there is none)."""
@@ -324,6 +360,8 @@ class Daemon:
         threads_deadline = time.monotonic() + 1.5
         if self.watchdog is not None:
             self.watchdog.stop()
+        for adapter in self.adapters.values():  # a child process gets SIGTERM now, joined below
+            adapter.request_stop()
         for reader in self.readers:
             reader.stop()
         if self.pipeline is not None:

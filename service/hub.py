@@ -23,6 +23,7 @@ from typing import Generic, TypeVar
 import numpy as np
 
 from service.types import (
+    AdaptationStatus,
     CameraId,
     CameraInfo,
     CameraState,
@@ -172,6 +173,8 @@ class CameraHub:
     """Source frames handed on (the reader ticks it once per frame)."""
     detect_rate: RateMeter = field(default_factory=RateMeter)
     """Detection passes on this camera (the detection worker ticks it once per pass)."""
+    adaptation: AdaptationStatus | None = None
+    """The camera's background site adaptation (None when ``adaptation.enabled`` is off); replaced, never mutated."""
 
     def __post_init__(self) -> None:
         cam = self.info.id

@@ -338,3 +338,57 @@ class ZenohLink:
         if not self.open:
             return f"session not open, retrying {where}" + (f": {self.error}" if self.error else "")
         return f"no router or peer connected on {where} (redialling)"
+
+
+class AdaptationState(enum.StrEnum):
+    """Where a camera's background site adaptation stands (``service.adaptation``)."""
+
+    COLLECTING = "collecting"
+    """Taking distinct frames from the camera, ``interval_s`` apart."""
+    ADAPTING = "adapting"
+    """The adaptation process runs (teacher labels, then fine-tuning within ``minutes``)."""
+    ADAPTED = "adapted"
+    """The camera runs the adapted weights."""
+    REJECTED = "rejected"
+    """The adapted weights did not beat the starting ones by ``min_gain``: the camera keeps its weights."""
+    FAILED = "failed"
+    """The adaptation process failed (``error`` says why); the camera keeps its weights."""
+
+
+@dataclass(frozen=True, slots=True)
+class AdaptationStatus:
+    """A camera's background adaptation, as ``GET /api/v1/cameras/{id}/adaptation`` shows it.
+
+    ``before``/``after``: the starting and the adapted weights' agreement with the teacher on the
+    held-back frames (``ap50``, ``ap``, ``count_mae``, ``count_bias``, ``conf``); ``weights``: the
+    adapted file (set once one was written); times are epoch seconds.
+    """
+
+    state: AdaptationState
+    frames: int
+    frames_needed: int
+    updated_at: float
+    started_at: float | None = None
+    finished_at: float | None = None
+    before: dict[str, float] | None = None
+    after: dict[str, float] | None = None
+    weights: str | None = None
+    error: str | None = None
+    runs: int = 0
+    """Adaptation processes finished (accepted or not) since this camera's frames were first collected."""
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "v": SCHEMA_VERSION,
+            "state": str(self.state),
+            "frames": self.frames,
+            "frames_needed": self.frames_needed,
+            "updated_at": iso_utc(self.updated_at),
+            "started_at": iso_utc(self.started_at) if self.started_at is not None else None,
+            "finished_at": iso_utc(self.finished_at) if self.finished_at is not None else None,
+            "before": self.before,
+            "after": self.after,
+            "weights": self.weights,
+            "error": self.error,
+            "runs": self.runs,
+        }

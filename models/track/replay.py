@@ -10,6 +10,12 @@
   axis, its sides scaled by 1 +- 5% and turned by a few degrees, ``--drop`` of boxes dropped, scores
   uniform in ``[0.5, 1]``: the tracker's own share of the error, without the detector's.
 
+The tracker's colour cue (``TrackerConfig.appearance_lost_gate``, on by default): the clip's frames
+are decoded (``--video``, default the ground truth's ``.mp4`` next to it; PyAV) and each box's
+descriptor (``models.track.appearance.box_colours``) is taken from its frame, as ``occupancy detect
+--track`` and the daemon do; ``--no-appearance``: motion only, no frame decoded. ``--lost-gate`` and
+``--appearance-weight`` override the two settings.
+
 The results are written in the ``occupancy detect --track --json`` format (each track's box, with
 ``track_id``); score them with ``occupancy eval --tracks --gt GT.json --dt DT.json``. ``GT.json``
 gives the frame order and image size.
@@ -18,13 +24,16 @@ gives the frame order and image size.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from pathlib import Path
 
 import numpy as np
 
 from models.data.formats import Dataset, load_dataset, load_detections
+from models.track.appearance import box_colours
 from models.track.files import gt_tracks
 from models.track.tracker import Tracker, TrackerConfig, tracker_thresholds
 
@@ -56,12 +65,34 @@ def saved_frames(dataset: Dataset, path: str) -> Frames:
         yield image.id, boxes, np.array([s for _, s in rows], dtype=np.float64)
 
 
-def track_frames(frames: Frames, config: TrackerConfig) -> list[dict[str, object]]:
-    """Run ``frames`` through one ``Tracker`` -> results with ``track_id`` (confirmed tracks seen)."""
+def video_images(path: str | Path) -> Iterator[np.ndarray]:
+    """The frames of a video, in order, as ``[H, W, 3]`` uint8 BGR arrays (PyAV)."""
+    import av
+
+    with av.open(str(path)) as container:
+        for frame in container.decode(video=0):
+            yield frame.to_ndarray(format="bgr24")
+
+
+def track_frames(
+    frames: Frames, config: TrackerConfig, images: Iterable[np.ndarray] | None = None
+) -> list[dict[str, object]]:
+    """Run ``frames`` through one ``Tracker`` -> results with ``track_id`` (confirmed tracks seen).
+
+    ``images``: the frames' pictures (BGR, same order), to give the tracker each box's colour
+    descriptor; None: motion only."""
     tracker = Tracker(config)
     out: list[dict[str, object]] = []
+    pictures = iter(images) if images is not None else None
+    centre = config.motion.centre
     for image_id, boxes, scores in frames:
-        for t in tracker.update(boxes, scores).tracks:
+        desc = None
+        if pictures is not None:
+            picture = next(pictures, None)
+            if picture is None:
+                raise ValueError(f"the video has fewer frames than the ground truth (at {image_id!r})")
+            desc = box_colours(picture, boxes, centre=centre)
+        for t in tracker.update(boxes, scores, desc).tracks:
             out.append({"image_id": image_id, "bbox": [round(float(v), 2) for v in t.box],
                         "score": round(t.score, 4), "track_id": t.track_id})  # fmt: skip
     return out
@@ -78,6 +109,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--jitter", type=float, default=3.0, help="centre noise, pixels (default 3)")
     parser.add_argument("--drop", type=float, default=0.0, help="share of true boxes dropped (default 0)")
     parser.add_argument("--seed", type=int, default=0, help="random seed of the jitter")
+    parser.add_argument("--video", help="the clip's video, for the colour cue (default: GT.json -> GT.mp4)")
+    parser.add_argument(
+        "--no-appearance", dest="appearance", action="store_false", help="motion only (no colour cue)"
+    )
+    parser.add_argument("--lost-gate", type=float, help="TrackerConfig.appearance_lost_gate")
+    parser.add_argument("--appearance-weight", type=float, help="TrackerConfig.appearance_weight")
+    parser.add_argument("--appearance-overlap", type=float, help="TrackerConfig.appearance_overlap")
     args = parser.parse_args(argv)
     dataset = load_dataset(args.gt)
     width = (dataset.images[0].width if dataset.images else 0) or 608
@@ -88,7 +126,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         config = TrackerConfig.for_image(width, height)
         frames = jittered_frames(dataset, args.jitter, args.drop, args.seed)
-    results = track_frames(frames, config)
+    if args.lost_gate is not None:
+        config = dataclasses.replace(config, appearance_lost_gate=args.lost_gate)
+    if args.appearance_weight is not None:
+        config = dataclasses.replace(config, appearance_weight=args.appearance_weight)
+    if args.appearance_overlap is not None:
+        config = dataclasses.replace(config, appearance_overlap=args.appearance_overlap)
+    images = None
+    if args.appearance and config.uses_appearance:
+        video = Path(args.video or Path(args.gt).with_suffix(".mp4"))
+        if not video.is_file():
+            parser.error(f"no video {video} for the colour cue (give --video, or --no-appearance)")
+        images = video_images(video)
+    results = track_frames(frames, config, images)
     with open(args.out, "w") as f:
         json.dump(results, f)
     print(f"wrote {len(results)} tracked boxes to {args.out}", file=sys.stderr)

@@ -15,6 +15,12 @@ A tentative track is confirmed after ``confirm_hits`` consecutive matched frames
 of its boxes reaches ``confirm_score`` or it has moved ``confirm_travel`` from where it started, and
 only then gets its public id (ids count from 1 without gaps); one missed frame ends it. A confirmed
 track missing for more than ``max_lost`` frames is dropped. Motion: ``models.track.motion.FisheyeMotion``.
+
+Appearance: ``update(boxes, scores, descriptors)`` may also take each box's colour descriptor
+(``models.track.appearance.box_colours`` of the frame); each track keeps an exponential moving
+average of its boxes' descriptors, and a track missed last frame is not matched to a box whose colours
+differ by more than ``appearance_lost_gate``, unless the box overlaps another box by more than
+``appearance_overlap`` (``appearance_weight`` adds the colour distance to the cost, off by default). Without descriptors the tracker is motion-only, as before.
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from scipy.optimize import linear_sum_assignment
 
 from models.boxes import BOX_DIM
 from models.iou import rotated_iou
+from models.track.appearance import colour_distance
 from models.track.motion import Array, FisheyeMotion
 
 _INFEASIBLE = 1e6
@@ -73,6 +80,23 @@ class TrackerConfig:
         confirm_travel: the distance from its first box's centre, as a share of the image-circle
             radius (``motion.radius``), that confirms a tentative track whatever its mean score
             (people walk in; furniture does not).
+        appearance_weight: weight of the colour distance (``models.track.appearance``: the mean
+            absolute difference of a box's descriptor and the track's running one) added to the cost
+            of every stage; 0 (default): the colours only gate. Weights 1-20 lowered MOTA on the
+            development clips (0.687 -> 0.63-0.69) without a steady IDF1 gain (BENCHMARKS.md).
+        appearance_smoothing: weight of a matched box's descriptor in the track's exponential
+            moving average of its descriptors.
+        appearance_gate: pairs whose colour distance exceeds this never match (``inf``: no gate).
+        appearance_lost_gate: the same for tracks missed last frame (re-association after a miss:
+            the next person through a door, or the neighbour of a seated person the detector
+            missed, must not take the id). 0.02 rather than ``inf`` raised the four development
+            clips' mean IDF1 from 0.723 to 0.744 with the detector and from 0.972 to 0.986 on
+            jittered truth (MOTA 0.687 -> 0.682); 0.015-0.03 gave 0.726-0.744 and 0.972-0.986.
+        appearance_overlap: a box whose rotated IoU with another box of the frame exceeds this is
+            not gated and does not update its track's colours (its pixels are partly another
+            person's); 1: every box is gated. 0.1 keeps crowds whole (the 50-person tracker bench:
+            57 ids, 90 with every box gated, 53 motion only) at a part of the development clips'
+            gain (IDF1 0.723 -> 0.733 rather than 0.744; jittered 0.986 either way).
         motion: the motion model (principal point, image radius, noise).
     """
 
@@ -94,6 +118,11 @@ class TrackerConfig:
     tentative_score: float | None = None
     confirm_score: float = 0.0
     confirm_travel: float = float("inf")
+    appearance_weight: float = 0.0
+    appearance_smoothing: float = 0.2
+    appearance_gate: float = float("inf")
+    appearance_lost_gate: float = 0.02
+    appearance_overlap: float = 0.1
     motion: FisheyeMotion = field(default_factory=FisheyeMotion)
 
     def __post_init__(self) -> None:
@@ -105,6 +134,15 @@ class TrackerConfig:
             raise ValueError(
                 f"confirm_hits must be >= 1 and max_lost >= 0, got {self.confirm_hits}, {self.max_lost}"
             )
+
+    @property
+    def uses_appearance(self) -> bool:
+        """Whether colour descriptors, when given, change the association (and are worth computing)."""
+        return (
+            self.appearance_weight > 0.0
+            or np.isfinite(self.appearance_gate)
+            or np.isfinite(self.appearance_lost_gate)
+        )
 
     @classmethod
     def for_image(cls, width: int, height: int, **kwargs: object) -> TrackerConfig:
@@ -122,7 +160,8 @@ class Track:
     ``box`` is the last matched (or, while lost, predicted) ``[5]`` box; ``track_id`` is 0 until the
     track is confirmed. ``hits`` counts matched frames, ``lost`` the frames since the last match;
     ``score_sum`` is the sum of the matched boxes' scores, ``origin`` the first box's centre and
-    ``travel`` the farthest a matched box's centre has been from it (pixels).
+    ``travel`` the farthest a matched box's centre has been from it (pixels); ``feature`` the running
+    average of its matched boxes' colour descriptors (None without descriptors).
     """
 
     track_id: int
@@ -135,6 +174,7 @@ class Track:
     score_sum: float | None = None
     origin: tuple[float, float] | None = None
     travel: float = 0.0
+    feature: Array | None = None
 
     def __post_init__(self) -> None:
         if self.score_sum is None:
@@ -192,8 +232,19 @@ class Tracker:
         self.__init__(self.config)  # type: ignore[misc]
 
     # -- association --------------------------------------------------------------------------------
-    def _cost(self, track_idx: Array, pred: Array, boxes: Array, det_idx: Array, std: Array) -> Array:
-        """``[len(track_idx), len(det_idx)]`` cost of predicted boxes against detections."""
+    def _cost(
+        self,
+        track_idx: Array,
+        pred: Array,
+        boxes: Array,
+        det_idx: Array,
+        std: Array,
+        desc: Array | None = None,
+        mixed: Array | None = None,
+    ) -> Array:
+        """``[len(track_idx), len(det_idx)]`` cost of predicted boxes against detections (``desc``:
+        the detections' ``[N, D]`` colour descriptors, or None; ``mixed``: ``[N]`` boxes whose colours
+        are not gated, see ``_mixed``)."""
         a, b = pred[track_idx], boxes[det_idx]
         if not len(a) or not len(b):
             return np.zeros((len(a), len(b)))
@@ -204,7 +255,38 @@ class Tracker:
         norm = dist / reach[:, None]
         cost = 1.0 - iou + self.config.distance_weight * np.minimum(norm, 1.0)
         cost[(norm > 1.0) & (iou <= 0.0)] = _INFEASIBLE
+        if desc is not None and self.config.uses_appearance:
+            gated = np.ones(len(det_idx), dtype=bool) if mixed is None else ~mixed[det_idx]
+            self._appearance(cost, track_idx, desc[det_idx], gated)
         return cost
+
+    def _appearance(self, cost: Array, track_idx: Array, desc: Array, gated: Array) -> None:
+        """Add the colour term to ``cost`` in place for the tracks that have a descriptor, and the
+        gates for the detections where ``gated`` (``[D]`` bool)."""
+        cfg = self.config
+        feats = [(k, self.tracks[i].feature, self.tracks[i].lost > 0) for k, i in enumerate(track_idx)]
+        known = [(k, f, lost) for k, f, lost in feats if f is not None]
+        if not known:
+            return
+        rows = [k for k, _, _ in known]
+        dist = colour_distance(np.stack([f for _, f, _ in known]), desc)
+        lost = np.array([lost for _, _, lost in known])
+        gate = np.where(lost, min(cfg.appearance_gate, cfg.appearance_lost_gate), cfg.appearance_gate)
+        sub = cost[rows] + cfg.appearance_weight * dist
+        sub[(dist > gate[:, None]) & gated[None, :]] = _INFEASIBLE
+        cost[rows] = np.minimum(sub, _INFEASIBLE)
+
+    def _mixed(self, boxes: Array, scores: Array) -> Array:
+        """``[N]`` whether each box overlaps another box of the frame (at ``low_score`` or more) by
+        more than ``appearance_overlap`` (rotated IoU): its colours are partly the other person's."""
+        mixed = np.zeros(len(boxes), dtype=bool)
+        if self.config.appearance_overlap < 1.0 and len(boxes) > 1:
+            t = torch.from_numpy(boxes)
+            iou = rotated_iou(t, t).numpy()
+            np.fill_diagonal(iou, 0.0)
+            iou[:, scores < self.config.low_score] = 0.0
+            mixed = iou.max(axis=1) > self.config.appearance_overlap
+        return mixed
 
     @staticmethod
     def _assign(cost: Array, max_cost: float) -> list[tuple[int, int]]:
@@ -245,12 +327,20 @@ class Tracker:
         return track.mean_score >= cfg.confirm_score or track.travel >= travel
 
     # -- the frame step -----------------------------------------------------------------------------
-    def update(self, boxes: Array | torch.Tensor, scores: Array | torch.Tensor) -> TrackResult:
+    def update(
+        self,
+        boxes: Array | torch.Tensor,
+        scores: Array | torch.Tensor,
+        descriptors: Array | None = None,
+    ) -> TrackResult:
         """Associate one frame's detections with the tracks.
 
         Args:
             boxes: ``[N, 5]`` boxes ``[cx, cy, w, h, degrees clockwise]``, pixels.
             scores: ``[N]`` detection scores in ``[0, 1]``.
+            descriptors: ``[N, D]`` colour descriptors of the boxes
+                (``models.track.appearance.box_colours``), or None: motion only. They enter the cost
+                when ``config.appearance_weight`` is above 0.
 
         Returns:
             The confirmed track id of each box and the confirmed tracks (see ``TrackResult``).
@@ -266,6 +356,12 @@ class Tracker:
         scores = scores.reshape(-1)
         if len(boxes) != len(scores):
             raise ValueError(f"{len(boxes)} boxes but {len(scores)} scores")
+        desc = None
+        if descriptors is not None and len(boxes):
+            desc = np.asarray(descriptors, dtype=np.float64)
+            if desc.ndim != 2 or len(desc) != len(boxes):
+                raise ValueError(f"{len(boxes)} boxes but descriptors of shape {desc.shape}")
+        mixed = self._mixed(boxes, scores) if desc is not None else None
         self.frame += 1
         n = len(boxes)
         track_ids = np.zeros(n, dtype=np.int64)
@@ -291,7 +387,7 @@ class Tracker:
         matches: list[tuple[int, int]] = []  # (track index, detection index)
 
         # stage 1: confident boxes against confirmed tracks
-        pairs = self._assign(self._cost(confirmed, pred, boxes, high, std), cfg.max_cost)
+        pairs = self._assign(self._cost(confirmed, pred, boxes, high, std, desc, mixed), cfg.max_cost)
         matches += [(int(confirmed[r]), int(high[c])) for r, c in pairs]
         matched_t = {t for t, _ in matches}
         matched_d = {d for _, d in matches}
@@ -299,13 +395,13 @@ class Tracker:
         rest = np.array(
             [i for i in confirmed if i not in matched_t and self.tracks[i].lost == 0], dtype=np.int64
         )
-        pairs = self._assign(self._cost(rest, pred, boxes, low, std), cfg.low_max_cost)
+        pairs = self._assign(self._cost(rest, pred, boxes, low, std, desc, mixed), cfg.low_max_cost)
         matches += [(int(rest[r]), int(low[c])) for r, c in pairs]
         matched_d = {d for _, d in matches}
         # stage 3: boxes left over against tentative tracks
         t_score = cfg.high_score if cfg.tentative_score is None else cfg.tentative_score
         cand = np.array([d for d in range(n) if d not in matched_d and scores[d] >= t_score], dtype=np.int64)
-        pairs = self._assign(self._cost(tentative, pred, boxes, cand, std), cfg.max_cost)
+        pairs = self._assign(self._cost(tentative, pred, boxes, cand, std, desc, mixed), cfg.max_cost)
         matches += [(int(tentative[r]), int(cand[c])) for r, c in pairs]
         matched_t = {t for t, _ in matches}
         matched_d = {d for _, d in matches}
@@ -326,6 +422,13 @@ class Tracker:
                 track.hits += 1
                 track.lost = 0
                 self._observe(track, boxes[d, :2], float(scores[d]))
+                if desc is not None and (mixed is None or not mixed[d]):
+                    f = desc[d]
+                    track.feature = (
+                        f.copy()
+                        if track.feature is None
+                        else track.feature + (cfg.appearance_smoothing * (f - track.feature))
+                    )
                 if not track.confirmed and self._confirms(track):
                     track.confirmed = True
                     track.track_id = self._next_id
@@ -355,6 +458,8 @@ class Tracker:
             self._cov = np.concatenate([self._cov, cov])
             for d in born:
                 track = Track(0, boxes[d].copy(), float(scores[d]))
+                if desc is not None:
+                    track.feature = desc[d].copy()
                 if cfg.confirm_hits <= 1 or (cfg.first_frame_confirms and self.frame == 0):
                     track.confirmed = True
                     track.track_id = self._next_id

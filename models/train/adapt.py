@@ -97,9 +97,15 @@ class AdaptResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def _thumbnail(image: np.ndarray) -> np.ndarray:
+def thumbnail(image: np.ndarray) -> np.ndarray:
+    """``[64, 64]`` float32 grey levels of a ``[H, W, 3]`` uint8 BGR frame, for near-duplicate tests."""
     grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     return cv2.resize(grey, (64, 64), interpolation=cv2.INTER_AREA).astype(np.float32)
+
+
+def near_duplicate(thumb: np.ndarray, last: np.ndarray | None, min_change: float) -> bool:
+    """Whether ``thumb`` differs from ``last`` (both ``thumbnail``s) by under ``min_change`` grey levels on average."""
+    return last is not None and float(np.abs(thumb - last).mean()) < min_change
 
 
 def distinct_frames(
@@ -117,8 +123,8 @@ def distinct_frames(
     skipped = 0
     stride, seen = 1, 0
     for name, image in frames:
-        thumb = _thumbnail(image)
-        if last is not None and float(np.abs(thumb - last).mean()) < min_change:
+        thumb = thumbnail(image)
+        if near_duplicate(thumb, last, min_change):
             skipped += 1
             continue
         last = thumb

@@ -19,6 +19,7 @@ from service.api.hosts import HostGuardMiddleware, HostPolicy
 from service.api.limits import BodyLimitMiddleware
 from service.api.methods import MethodsMiddleware
 from service.api.routes import (
+    adaptation,
     analytics,
     analytics_history,
     cameras,
@@ -97,6 +98,7 @@ def create_app(
     app.include_router(analytics.router, dependencies=auth)  # zones and lines
     app.include_router(history_routes.router, dependencies=auth)
     app.include_router(analytics_history.router, dependencies=auth)  # zone visits, line crossings
+    app.include_router(adaptation.router, dependencies=auth)
     app.include_router(media.router, dependencies=auth)
     app.include_router(hls.router, dependencies=auth)  # ?token= too: native players set no headers
     app.include_router(streams.router)  # WebSockets check the token themselves (close 1008)

@@ -14,7 +14,7 @@ from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metri
 from prometheus_client.registry import Collector
 
 from service.hub import Hub, Unsubscribe
-from service.types import CameraState, CountSnapshot
+from service.types import AdaptationState, CameraState, CountSnapshot
 
 LATENCY_BUCKETS = (0.01, 0.025, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 2.5, 5.0)
 
@@ -79,6 +79,16 @@ class _HubCollector(Collector):
             "Stream clients closed because a send made no progress within http.client_send_timeout_s.",
             labels=["camera", "kind"],
         )
+        adaptation = GaugeMetricFamily(
+            "occupancy_adaptation_state",
+            "1 for the state of the camera's background site adaptation (cameras with adaptation.enabled).",
+            labels=["camera", "state"],
+        )
+        agreement = GaugeMetricFamily(
+            "occupancy_adaptation_ap50",
+            "AP50 agreement with the teacher on the held-back frames of the last adaptation.",
+            labels=["camera", "weights"],
+        )
         errors = CounterMetricFamily(
             "occupancy_hub_listener_errors",
             "Exceptions contained in hub listeners.",
@@ -103,7 +113,15 @@ class _HubCollector(Collector):
             skips.add_metric([cid], self.clients.skips[cid])
             for topic in (cam.counts, cam.status, cam.video):
                 errors.add_metric([cid, topic.name.split("/")[-1]], topic.listener_errors)
+            adapting = cam.adaptation
+            if adapting is not None:
+                for a in AdaptationState:
+                    adaptation.add_metric([cid, a.value], 1.0 if a == adapting.state else 0.0)
+                for which, figures in (("before", adapting.before), ("after", adapting.after)):
+                    if figures is not None:
+                        agreement.add_metric([cid, which], float(figures["ap50"]))
         yield from (fps, hz, count, smooth, state, *counters.values(), clients, skips, dropped, errors)
+        yield from (adaptation, agreement)
         yield from self._daemon_families()
 
     def _daemon_families(self) -> Iterator[Metric]:

@@ -20,6 +20,10 @@ TARGETS: dict[str, tuple[str, str]] = {
     "pipeline": ("service.bench.pipeline", "daemon pipeline rates and latency"),
     "api": ("service.bench.api", "pipeline rates with many HTTP/WebSocket clients"),
     "zenoh": ("service.bench.zenoh", "hub publish cost and count latency over Zenoh (loopback)"),
+    "adaptation": (
+        "service.bench.adaptation",
+        "a daemon adapting a camera in the background: time to adapt, agreement, detection rate meanwhile",
+    ),
     "video-out": (
         "service.bench.video_out",
         "glass-to-glass delay over RTSP and HLS; pipeline rates with RTSP and HLS clients",

@@ -36,6 +36,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--track", action="store_true", help="track people across the frames: each result gets a track_id"
     )
+    parser.add_argument(
+        "--no-appearance",
+        dest="appearance",
+        action="store_false",
+        help="with --track: motion only (no colour descriptors of the boxes for the tracker)",
+    )
 
 
 def add_detector_arguments(parser: argparse.ArgumentParser) -> None:
@@ -162,7 +168,12 @@ def run(args: argparse.Namespace) -> int:
             if tracker is None:
                 height, width = image.shape[:2]
                 tracker = Tracker(TrackerConfig.for_image(width, height, **thresholds))
-            tracked = tracker.update(found.boxes, found.scores).tracks  # confirmed, seen in this frame
+            desc = None
+            if args.appearance and tracker.config.uses_appearance:
+                from models.track import box_colours
+
+                desc = box_colours(image, np.asarray(found.boxes, dtype=np.float64))
+            tracked = tracker.update(found.boxes, found.scores, desc).tracks  # confirmed, seen in this frame
             found = type(found)(
                 boxes=np.array([t.box for t in tracked], dtype=np.float32).reshape(-1, 5),
                 scores=np.array([t.score for t in tracked], dtype=np.float32),

@@ -1,7 +1,8 @@
 """Whether a camera's zones and counting lines lie inside its frame, once the frame size is known.
 
 The configuration alone only knows that coordinates are not negative; ``occupancy config check``
-learns a file source's frame size by decoding a frame and asks :func:`outside_frame`. A point on
+learns a camera's frame size (a file's decoded frame, an image sequence's first image, a live
+stream's frame with ``--probe-live``) and asks :func:`outside_frame`. A point on
 the frame's edge (``x == width``) is inside: a zone may cover the whole frame.
 """
 

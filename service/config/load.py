@@ -88,7 +88,7 @@ def describe_error(err: ValidationError, root: yaml.Node | None, source: str) ->
     errors = err.errors()
     # An unknown key (often a misspelt one) explains the "missing" error beside it: report it first.
     first = next((e for e in errors if e.get("type") == "extra_forbidden"), errors[0])
-    loc = tuple(first.get("loc", ()))
+    loc = tuple((first.get("ctx") or {}).get("loc") or first.get("loc", ()))  # ``located_error``
     dotted = dotted_path(loc)
     node = find_node(root, loc, key=first.get("type") == "extra_forbidden") if root is not None else None
     where = node_location(source, node)

@@ -13,6 +13,13 @@ from typing import Annotated, Any, Literal
 from urllib.parse import urlsplit
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, SecretStr, field_validator, model_validator
+from pydantic_core import PydanticCustomError
+
+
+def located_error(loc: tuple[str | int, ...], message: str) -> PydanticCustomError:
+    """An error of a whole-file check that belongs to one key: ``service.config.load`` reports it at
+    ``loc`` (``("cameras", 0, "weights")``) instead of the top level."""
+    return PydanticCustomError("located", message, {"loc": loc})
 
 
 class Section(BaseModel):
@@ -137,6 +144,11 @@ class TrackingConfig(Section):
         "passes still counts (a missed detection does not drop the count).",
     )
     confirm_hits: int = Field(2, ge=1, le=30, description="Matched frames before a new track is confirmed.")
+    appearance: bool = Field(
+        True,
+        description="Give the tracker each box's colours (a few mean colours from the frame): a track "
+        "missed for a frame is not taken up again by a box of other colours.",
+    )
     max_lost: int = Field(
         30, ge=0, le=600, description="Frames a track survives unseen before it is dropped."
     )
@@ -151,6 +163,42 @@ class TrackingConfig(Section):
         ge=0,
         le=600,
         description="A person unseen this long has left a zone (the visit ends when last seen).",
+    )
+
+
+class AdaptationConfig(Section):
+    """Site adaptation in the background: the daemon collects this camera's frames, runs
+    ``occupancy adapt`` on them in a low-priority process and switches the camera to the adapted
+    weights when they agree better with the teacher (``service.adaptation``)."""
+
+    enabled: bool = Field(False, description="Adapt the SARM weights to this camera on its own frames.")
+    frames: int = Field(
+        120, ge=4, le=2000, description="Distinct frames to collect before adapting (a fifth are held back)."
+    )
+    interval_s: float = Field(
+        30.0,
+        ge=0,
+        le=3600,
+        description="Seconds between collected frames, so they spread over people, light and time of day.",
+    )
+    min_change: float = Field(
+        2.0,
+        ge=0,
+        le=255,
+        description="A frame this close to the last one kept (mean grey levels) is skipped.",
+    )
+    minutes: float = Field(30.0, gt=0, le=1440, description="Fine-tuning budget in minutes.")
+    threads: int = Field(1, ge=1, le=256, description="Threads of the adaptation process.")
+    nice: int = Field(19, ge=0, le=19, description="Niceness of the adaptation process (19: only idle CPU).")
+    min_gain: float = Field(
+        0.02,
+        ge=-1,
+        le=1,
+        description="The adapted weights are used only when their AP50 agreement with the teacher on the "
+        "held-back frames beats the starting weights' by at least this much.",
+    )
+    repeat_h: float = Field(
+        0.0, ge=0, le=8760, description="Collect fresh frames and adapt again after this many hours; 0: once."
     )
 
 
@@ -193,6 +241,10 @@ class CameraConfig(Section):
     )
     tracking: TrackingConfig = Field(
         default_factory=lambda: TrackingConfig(), description="Tracking, the kind of count, lines and zones."
+    )
+    adaptation: AdaptationConfig = Field(
+        default_factory=lambda: AdaptationConfig(),
+        description="Site adaptation in the background on this camera's frames (off by default).",
     )
     enabled: bool = Field(True, description="Set false to keep a camera in the file without running it.")
     open_timeout_s: float = Field(
@@ -657,3 +709,15 @@ class DaemonConfig(Section):
                 raise ValueError(f"camera id {cam.id!r} appears twice")
             seen.add(cam.id)
         return cameras
+
+    @model_validator(mode="after")
+    def _adaptation_needs_sarm(self) -> DaemonConfig:
+        if self.model.detector == "teacher":
+            for cam in self.cameras:
+                if cam.adaptation.enabled and cam.weights is None:
+                    raise located_error(
+                        ("cameras", self.cameras.index(cam), "adaptation", "enabled"),
+                        "adaptation fine-tunes SARM weights, and detector: teacher runs none "
+                        "(give the camera its own weights, or use detector: sarm)",
+                    )
+        return self

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from models.track import Visit
+from models.track import Visit, box_colours
 from service.config.model import CameraConfig
 from service.hub import CameraHub
 from service.pipeline.count import MedianSmoother, inside_roi
@@ -261,7 +261,12 @@ class DetectWorker:
             slot.tracking.restore_totals(slot.line_totals)
         elif slot.tracking.scores != (scoring.count_threshold, scoring.low_stage):
             slot.tracking.rescore(scoring.count_threshold, low_stage=scoring.low_stage)
-        return slot.tracking.step(boxes, scores, frame.timestamp)
+        descriptors = None
+        if slot.config.tracking.appearance:  # the colours under each box, read from the working frame
+            working = boxes.copy()
+            working[:, :4] /= frame.scale  # original pixels -> the working frame's
+            descriptors = box_colours(frame.image, working)
+        return slot.tracking.step(boxes, scores, frame.timestamp, descriptors)
 
     @staticmethod
     def _count(slot: CameraSlot, step: TrackStep | None, inside: np.ndarray, counted: np.ndarray) -> int:

@@ -3,7 +3,8 @@
 ``CameraTracking.from_config(camera, width, height, count_threshold)`` builds a
 ``models.track.Tracker`` with the score settings ``occupancy detect --track`` runs
 (``models.track.tracker_thresholds`` of the detector's counting threshold, the ones BENCHMARKS.md
-measured), the camera's ``tracking`` settings (``confirm_hits``, ``max_lost``) and a ``LineCounter`` / ``ZoneCounter`` for each of its ``lines`` and
+measured), the camera's ``tracking`` settings (``confirm_hits``, ``max_lost``; with ``appearance`` the detection worker hands ``step`` each
+box's colour descriptor) and a ``LineCounter`` / ``ZoneCounter`` for each of its ``lines`` and
 ``zones``; ``step(boxes, scores, timestamp)`` runs one detection pass through them. The counters see
 the confirmed tracks of the pass (their filtered centres, original pixels). The zone visits that end
 in a pass are handed on in its ``TrackStep`` (for the history store) and not kept here.
@@ -113,9 +114,12 @@ class CameraTracking:
             counter.visits.clear()
         return ended
 
-    def step(self, boxes: np.ndarray, scores: np.ndarray, timestamp: float) -> TrackStep:
-        """One pass: ``[N, 5]`` boxes and ``[N]`` scores (original pixels), ``timestamp`` in seconds."""
-        result = self.tracker.update(boxes, scores)
+    def step(
+        self, boxes: np.ndarray, scores: np.ndarray, timestamp: float, descriptors: np.ndarray | None = None
+    ) -> TrackStep:
+        """One pass: ``[N, 5]`` boxes and ``[N]`` scores (original pixels), ``timestamp`` in seconds,
+        ``descriptors``: the boxes' ``[N, D]`` colour descriptors (``models.track.box_colours``) or None."""
+        result = self.tracker.update(boxes, scores, descriptors)
         ids, xy = result.ids, result.boxes[:, :2]
         crossings = [c for counter in self.lines for c in counter.update(ids, xy, timestamp)]
         zones: list[ZoneState] = []

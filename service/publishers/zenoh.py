@@ -15,14 +15,26 @@ Keys, with ``prefix`` = ``ZenohConfig.key_prefix`` (default ``occupancy``):
   :mod:`service.publishers.zenoh_wire`.
 - ``{prefix}/{camera}/history`` - queryable: ``?since=..;until=..;step=..;limit=..`` (epoch seconds
   or ISO 8601), reply described in :mod:`service.publishers.zenoh_wire`.
+- ``{prefix}/{camera}/zones/{zone}/history`` - queryable (one per camera on ``zones/*/history``):
+  ``?since=..;until=..;limit=..``; the reply is the document of
+  ``GET /api/v1/cameras/{id}/zones/{zone}/history`` (the visits that ended in the range and the
+  summary: visits, mean and longest dwell, ``truncated``). A query naming a zone the camera does
+  not have gets the error ``unknown_zone``; a wildcard (``zones/*/history``) gets one reply per
+  configured zone it matches.
+- ``{prefix}/{camera}/lines/{line}/history`` - the same for counting lines (``lines/*/history``):
+  the document of ``GET /api/v1/cameras/{id}/lines/{line}/history`` (the crossings in the range, the
+  in/out totals within it, ``truncated``); ``unknown_line`` for a line the camera does not have.
+  Errors of all three history queryables: ``bad_parameter``, ``history_unavailable`` (no store, or
+  the read failed), as ``{"v", "error", "detail"}`` in ``reply_err``.
 
 Threads: the hub calls this module's listeners on the pipeline's threads; they only drop the item
 into a bounded buffer (latest-per-camera for counts and detections, drop-oldest FIFOs for status and
 video) and return. A *state* thread puts counts, detections and status with ``BLOCK`` (reliable,
 priority ``DATA_HIGH``); a *video* thread puts access units with ``DROP`` and ``express`` (no
-batching), priority ``DATA``; a *queries* thread answers the queryables (latest count; history
-from SQLite) out of zenoh's ring channels, so no zenoh thread ever runs Python code. A subscriber
-that is slow, dead or behind a congested link can stall at most these threads, never a camera.
+batching), priority ``DATA``; a *queries* thread answers the queryables (latest count; count, zone
+and line history from SQLite) out of zenoh's bounded ring channels (16 queries each), so no zenoh
+thread ever runs Python code. A subscriber that is slow, dead or behind a congested link can stall
+at most these threads, never a camera.
 
 Reconnection: the session is opened by :class:`~service.publishers.zenoh_session.SessionKeeper`,
 which retries with backoff while no router is reachable and notices new neighbours (a restarted
@@ -43,6 +55,7 @@ import json
 import logging
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
@@ -57,7 +70,9 @@ from service.publishers.zenoh_wire import (
     error_document,
     history_document,
     parse_history_request,
+    parse_range_request,
 )
+from service.store.events import line_history_document, zone_history_document
 from service.types import (
     CameraId,
     CameraStatus,
@@ -71,6 +86,8 @@ from service.types import (
 log = logging.getLogger(__name__)
 
 REPUBLISH_AFTER_CONNECT_S = (0.0, 1.0, 3.0)
+QUERYABLES = ("count", "history", "zones/*/history", "lines/*/history")
+"""Each camera's queryables (key suffixes); the zone and line ones answer for every configured id."""
 
 
 def _json(doc: dict[str, object]) -> bytes:
@@ -134,6 +151,8 @@ class ZenohPublisher(KeptSession):
             "put_errors": 0,
             "count_queries": 0,
             "history_queries": 0,
+            "zone_history_queries": 0,
+            "line_history_queries": 0,
         }
         self._started = False
 
@@ -241,7 +260,7 @@ class ZenohPublisher(KeptSession):
                     priority=zenoh.Priority.DATA,
                     express=True,
                 )
-            for kind in ("count", "history"):  # Rust-side channels drained by our own thread
+            for kind in QUERYABLES:  # Rust-side channels drained by our own thread
                 queryable = session.declare_queryable(self._key(camera, kind), zenoh.handlers.RingChannel(16))
                 self._queryables.append((kind, camera, queryable))
         self._publishers = publishers
@@ -345,6 +364,12 @@ class ZenohPublisher(KeptSession):
     # Queries wait in zenoh's ring channels and are answered from this thread: no zenoh thread ever
     # calls into Python (a callback caught by interpreter shutdown aborts the process).
     def _query_loop(self) -> None:
+        answers: dict[str, Callable[[CameraId, zenoh.Query], None]] = {
+            "count": self._answer_count,
+            "history": self._answer_history,
+            "zones/*/history": lambda camera, query: self._answer_figure_history(camera, query, "zone"),
+            "lines/*/history": lambda camera, query: self._answer_figure_history(camera, query, "line"),
+        }
         while not self._stop.wait(0.02):
             for kind, camera, queryable in list(self._queryables):
                 for _ in range(16):
@@ -355,10 +380,7 @@ class ZenohPublisher(KeptSession):
                     if query is None:
                         break
                     try:
-                        if kind == "count":
-                            self._answer_count(camera, query)
-                        else:
-                            self._answer_history(camera, query)
+                        answers[kind](camera, query)
                     except Exception as err:
                         log.exception("answering a %s query failed", kind)
                         with contextlib.suppress(Exception):
@@ -381,10 +403,8 @@ class ZenohPublisher(KeptSession):
 
     def _answer_history(self, camera: CameraId, query: zenoh.Query) -> None:
         self._counters["history_queries"] += 1
-        pairs: Any = query.parameters  # iterable of (key, value); the stub says list
-        params = {str(k): str(v) for k, v in pairs}
         try:
-            request = parse_history_request(params)
+            request = parse_history_request(_parameters(query))
         except BadQuery as err:
             query.reply_err(_json(error_document("bad_parameter", str(err))))
             return
@@ -401,3 +421,48 @@ class ZenohPublisher(KeptSession):
             _json(history_document(camera, request, points)),
             encoding=zenoh.Encoding.APPLICATION_JSON,
         )
+
+    def _answer_figure_history(self, camera: CameraId, query: zenoh.Query, figure: str) -> None:
+        """A zone's (``figure`` ``"zone"``) or line's (``"line"``) history: one reply per configured
+        id that the query's key matches; ``unknown_zone``/``unknown_line`` when the key names one
+        the camera does not have (a wildcard that matches none gets no reply)."""
+        self._counters[f"{figure}_history_queries"] += 1
+        cam = self.hub.get(camera)
+        configured = () if cam is None else cam.info.zones if figure == "zone" else cam.info.lines
+        asked = query.key_expr
+        keys = {f: self._key(camera, f"{figure}s/{f}/history") for f in configured}
+        matched = [f for f, key in keys.items() if asked.intersects(zenoh.KeyExpr(key))]
+        if not matched:
+            if "*" not in str(asked):  # one concrete key: {prefix}/{camera}/{figure}s/{id}/history
+                name = str(asked).split("/")[-2]
+                query.reply_err(
+                    _json(error_document(f"unknown_{figure}", f"camera {camera!r} has no {figure} {name!r}"))
+                )
+            return
+        try:
+            request = parse_range_request(_parameters(query))
+        except BadQuery as err:
+            query.reply_err(_json(error_document("bad_parameter", str(err))))
+            return
+        history = self.history
+        if history is None:
+            query.reply_err(_json(error_document("history_unavailable", "the history store is disabled")))
+            return
+        for name in matched:
+            try:
+                if figure == "zone":
+                    visits = history.zone_visits(camera, name, request.since, request.until, request.limit)
+                    doc = zone_history_document(camera, name, request.since, request.until, visits)
+                else:
+                    found = history.line_crossings(camera, name, request.since, request.until, request.limit)
+                    doc = line_history_document(camera, name, request.since, request.until, found)
+            except Exception as err:
+                query.reply_err(_json(error_document("history_unavailable", f"{camera}: {err}")))
+                return
+            query.reply(keys[name], _json(doc), encoding=zenoh.Encoding.APPLICATION_JSON)
+
+
+def _parameters(query: zenoh.Query) -> dict[str, str]:
+    """The query's ``?a=1;b=2`` parameters as a dict."""
+    pairs: Any = query.parameters  # iterable of (key, value); the stub says list
+    return {str(k): str(v) for k, v in pairs}

@@ -1,6 +1,11 @@
-"""Probe a media file the way a file camera opens it: PyAV opens it, finds a video stream, decodes a frame.
+"""Probe a camera's source the way the daemon opens it, to learn that it plays and its frame size.
 
-``occupancy config check`` uses it so that a text file renamed ``.mp4`` is not "ok". FFmpeg gives
+A media file: PyAV opens it, finds a video stream, decodes a frame (:func:`probe_media`). An image
+folder or glob: the first image in the order ``ImageStream`` plays them (:func:`probe_images`). A live
+stream (RTSP, HTTP MJPEG/HLS): ``AvStream`` with the camera's own FFmpeg options, one decoded frame
+within a deadline (:func:`probe_live`).
+
+``occupancy config check`` uses them so that a text file renamed ``.mp4`` is not "ok". FFmpeg gives
 the same error (``Invalid data found when processing input``) for a file that is no media at all
 and for an MP4 cut before its index; its log tells them apart: for content it does not recognise
 it guesses the format from the name ("detected only with low score ..., misdetection possible!")
@@ -9,8 +14,15 @@ before failing, and for a real MP4 without its ``moov`` box it only says "moov a
 
 from __future__ import annotations
 
+import glob
+import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from service.config.model import CameraConfig
+    from service.sources.kinds import SourceKind
 
 LOW_SCORE_HINTS = ("misdetection possible", "detected only with low score")
 """FFmpeg's warning when it picked the demuxer from the file name, not the content."""
@@ -71,6 +83,84 @@ def probe_media(path: str | Path) -> MediaProbe:
         except (av.error.FFmpegError, OSError) as err:
             return MediaProbe(f"damaged: no video frame decodes ({getattr(err, 'strerror', None) or err})")
     return MediaProbe("no video frame decodes (the video stream is empty or cut short)")
+
+
+def probe_images(source: str) -> MediaProbe:
+    """The size of the first image of an image-sequence source (a folder, a glob or one image file),
+    taken in the order the daemon plays them (``list_images``) and read as it reads them (OpenCV).
+
+    A problem for an empty folder, a glob that matches no image, or a first image that does not
+    read. ``FileNotFoundError`` when the folder (a glob's folder, the one image file) is not here.
+    """
+    import cv2
+
+    from service.sources.kinds import IMAGE_SUFFIXES, list_images
+
+    if not _image_source_base(source).exists():
+        raise FileNotFoundError(source)
+    paths = list_images(source)
+    if not paths:
+        if Path(source).is_dir():
+            return MediaProbe(f"an empty folder: no image files ({', '.join(sorted(IMAGE_SUFFIXES))})")
+        return MediaProbe("no image files match")
+    first = paths[0]
+    image = cv2.imread(str(first), cv2.IMREAD_COLOR)
+    if image is None or image.ndim != 3 or min(image.shape[:2]) < 2:
+        return MediaProbe(f"the first image {first.name} is not a readable image")
+    height, width = image.shape[:2]
+    return MediaProbe(None, int(width), int(height))
+
+
+def _image_source_base(source: str) -> Path:
+    """The part of an image source that must exist here: a glob's leading folder, else the path."""
+    if not glob.has_magic(source):
+        return Path(source)
+    parts = Path(source).parts
+    first_magic = next(i for i, part in enumerate(parts) if glob.has_magic(part))
+    return Path(*parts[:first_magic]) if first_magic else Path(".")
+
+
+def probe_live(camera: CameraConfig, kind: SourceKind, timeout_s: float) -> MediaProbe:
+    """Open a live source (RTSP/RTSPS, HTTP MJPEG or HLS) as the daemon does (``AvStream``: the
+    camera's FFmpeg options, its RTSP transport) and decode one frame, giving up after ``timeout_s``.
+
+    The problem (credentials removed) when it cannot be opened or no frame decodes in time.
+    """
+    from service.sources.redact import redact_text, url_secrets
+
+    bounded = camera.model_copy(update={"open_timeout_s": timeout_s, "stall_timeout_s": timeout_s})
+    found: list[MediaProbe] = []
+    worker = threading.Thread(
+        target=lambda: found.append(_first_live_frame(bounded, kind)), name="probe-live", daemon=True
+    )
+    worker.start()
+    worker.join(timeout_s)  # the stream's own timeouts end the thread soon after, at the latest
+    if not found:
+        return MediaProbe(f"no frame within {timeout_s:g} s")
+    problem = found[0].problem
+    if problem is not None:
+        return MediaProbe(redact_text(problem, url_secrets(camera.source)))
+    return found[0]
+
+
+def _first_live_frame(camera: CameraConfig, kind: SourceKind) -> MediaProbe:
+    from service.errors import SourceError
+    from service.sources.streams import AvStream
+
+    try:
+        stream = AvStream(camera, kind, work_side=64)  # a small conversion: only the size counts
+    except SourceError as err:
+        return MediaProbe(str(err))
+    try:
+        for _image, (width, height), _time in stream.frames():
+            return MediaProbe(None, int(width), int(height))
+    except SourceError as err:
+        return MediaProbe(str(err))
+    except Exception as err:  # anything else PyAV raises on a strange stream: a problem, not a crash
+        return MediaProbe(f"read failed: {err}")
+    finally:
+        stream.close()
+    return MediaProbe("the stream ended before a video frame decoded")
 
 
 def _explain_invalid(messages: list[str], err: BaseException) -> str:

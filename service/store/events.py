@@ -10,6 +10,11 @@ the two event tables (times are epoch seconds, UTC, as floats):
   ``direction`` ``'in'`` or ``'out'``, ``ts`` the time of the detection pass that saw it cross.
 
 Retention deletes both by that time, as it deletes counts.
+
+The documents of a range read (``zone_history_document``, ``line_history_document``) are built here
+once: ``GET /api/v1/cameras/{id}/zones/{zone}/history`` and ``.../lines/{line}/history`` send them,
+and so do the Zenoh queryables ``{prefix}/{camera}/zones/{zone}/history`` and
+``{prefix}/{camera}/lines/{line}/history``.
 """
 
 from __future__ import annotations
@@ -17,7 +22,16 @@ from __future__ import annotations
 import sqlite3
 from dataclasses import dataclass
 
-from service.types import CameraId, CountSnapshot, CrossingHistory, LineCrossing, VisitHistory, ZoneVisit
+from service.types import (
+    SCHEMA_VERSION,
+    CameraId,
+    CountSnapshot,
+    CrossingHistory,
+    LineCrossing,
+    VisitHistory,
+    ZoneVisit,
+    iso_utc,
+)
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS zone_visits (
@@ -142,3 +156,58 @@ def crossings(
         total_in=int(totals.get("in", 0)),
         total_out=int(totals.get("out", 0)),
     )
+
+
+def zone_history_document(
+    camera: CameraId, zone: str, since: float, until: float, found: VisitHistory
+) -> dict[str, object]:
+    """A zone's visits in ``[since, until)`` as JSON: ``{"v", "camera", "since", "until", "truncated",
+    "zone", "summary": {"visits", "mean_dwell_s", "max_dwell_s"}, "visits": [{"track_id",
+    "entered_at", "left_at", "dwell_s"}]}`` (times ISO 8601 UTC, seconds rounded to 1 ms)."""
+    return {
+        "v": SCHEMA_VERSION,
+        "camera": camera,
+        "since": iso_utc(since),
+        "until": iso_utc(until),
+        "truncated": found.visits > len(found.rows),
+        "zone": zone,
+        "summary": {
+            "visits": found.visits,
+            "mean_dwell_s": round(found.mean_dwell_s, 3),
+            "max_dwell_s": round(found.max_dwell_s, 3),
+        },
+        "visits": [
+            {
+                "track_id": v.track_id,
+                "entered_at": iso_utc(v.entered_at),
+                "left_at": iso_utc(v.left_at),
+                "dwell_s": round(v.dwell_s, 3),
+            }
+            for v in found.rows
+        ],
+    }
+
+
+def line_history_document(
+    camera: CameraId, line: str, since: float, until: float, found: CrossingHistory
+) -> dict[str, object]:
+    """A line's crossings in ``[since, until)`` as JSON: ``{"v", "camera", "since", "until",
+    "truncated", "line", "summary": {"in", "out"}, "crossings": [{"track_id", "direction",
+    "timestamp"}]}`` (times ISO 8601 UTC; ``direction`` ``"in"`` or ``"out"``)."""
+    return {
+        "v": SCHEMA_VERSION,
+        "camera": camera,
+        "since": iso_utc(since),
+        "until": iso_utc(until),
+        "truncated": found.total_in + found.total_out > len(found.rows),
+        "line": line,
+        "summary": {"in": found.total_in, "out": found.total_out},
+        "crossings": [
+            {
+                "track_id": c.track_id,
+                "direction": "in" if c.direction == "in" else "out",
+                "timestamp": iso_utc(c.timestamp),
+            }
+            for c in found.rows
+        ],
+    }

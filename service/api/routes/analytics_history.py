@@ -1,6 +1,7 @@
 """``GET /api/v1/cameras/{id}/zones/{zone}/history`` and ``.../lines/{line}/history``: a zone's
 completed visits and a line's counted crossings in a time range, from the history store, each with
-a summary over the whole range (visits and dwell; in/out totals)."""
+a summary over the whole range (visits and dwell; in/out totals). The documents are built by
+:mod:`service.store.events` (the Zenoh queryables send the same); the models here describe them."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ from service.api.deps import Camera, Context
 from service.api.errors import ApiError
 from service.api.routes.history import RowLimit, Since, Until, read_history, time_range
 from service.api.schemas import error_responses, example
-from service.types import SCHEMA_VERSION, iso_utc
+from service.store.events import line_history_document, zone_history_document
+from service.types import SCHEMA_VERSION
 
 router = APIRouter(prefix="/api/v1/cameras", tags=["history"])
 
@@ -144,27 +146,7 @@ async def get_zone_history(
         raise ApiError(404, "unknown_zone", f"camera {cam.info.id!r} has no zone {zone_id!r}")
     start, end = time_range(since, until)
     found = await read_history(ctx, lambda h: h.zone_visits(cam.info.id, zone_id, start, end, limit))
-    return ZoneHistoryDoc(
-        camera=cam.info.id,
-        zone=zone_id,
-        since=iso_utc(start),
-        until=iso_utc(end),
-        truncated=found.visits > len(found.rows),
-        summary=VisitSummaryDoc(
-            visits=found.visits,
-            mean_dwell_s=round(found.mean_dwell_s, 3),
-            max_dwell_s=round(found.max_dwell_s, 3),
-        ),
-        visits=[
-            VisitDoc(
-                track_id=v.track_id,
-                entered_at=iso_utc(v.entered_at),
-                left_at=iso_utc(v.left_at),
-                dwell_s=round(v.dwell_s, 3),
-            )
-            for v in found.rows
-        ],
-    )
+    return ZoneHistoryDoc.model_validate(zone_history_document(cam.info.id, zone_id, start, end, found))
 
 
 @router.get(
@@ -186,19 +168,4 @@ async def get_line_history(
         raise ApiError(404, "unknown_line", f"camera {cam.info.id!r} has no line {line_id!r}")
     start, end = time_range(since, until)
     found = await read_history(ctx, lambda h: h.line_crossings(cam.info.id, line_id, start, end, limit))
-    return LineHistoryDoc(
-        camera=cam.info.id,
-        line=line_id,
-        since=iso_utc(start),
-        until=iso_utc(end),
-        truncated=found.total_in + found.total_out > len(found.rows),
-        summary=CrossingSummaryDoc(total_in=found.total_in, total_out=found.total_out),
-        crossings=[
-            CrossingEventDoc(
-                track_id=c.track_id,
-                direction="in" if c.direction == "in" else "out",
-                timestamp=iso_utc(c.timestamp),
-            )
-            for c in found.rows
-        ],
-    )
+    return LineHistoryDoc.model_validate(line_history_document(cam.info.id, line_id, start, end, found))

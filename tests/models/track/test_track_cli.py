@@ -113,3 +113,26 @@ def test_detect_track_json_on_the_video(
     assert main(["eval", "--tracks", "--gt", str(clip), "--dt", str(dt), "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert {"mota", "idf1", "id_switches"} <= set(out) and out["idf1"] > 0.3
+
+
+def test_replay_jittered_truth_with_and_without_the_colour_cue(
+    clip: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from models.track import replay
+
+    figures = {}
+    for name, extra in (("colours", []), ("motion", ["--no-appearance"])):
+        out = tmp_path / f"{name}.json"
+        assert replay.main([str(clip), "--jitter", "3", "--out", str(out), *extra]) == 0  # decodes clip.mp4
+        results = json.loads(out.read_text())
+        assert results and all(r["track_id"] > 0 for r in results)
+        assert main(["eval", "--tracks", "--gt", str(clip), "--dt", str(out), "--json"]) == 0
+        figures[name] = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    print({k: round(v["idf1"], 3) for k, v in figures.items()})
+    assert figures["colours"]["idf1"] > 0.5 and figures["motion"]["idf1"] > 0.5
+    # no video next to the ground truth: a clear error, unless motion only
+    lonely = tmp_path / "lonely.json"
+    lonely.write_text(clip.read_text())
+    with pytest.raises(SystemExit):
+        replay.main([str(lonely), "--out", str(tmp_path / "x.json")])
+    assert replay.main([str(lonely), "--out", str(tmp_path / "x.json"), "--no-appearance"]) == 0

@@ -59,6 +59,14 @@ def test_empty_file_gives_defaults() -> None:
             "model:\n  input_size: 100\n",
             "f.yaml:2:15: model.input_size: Value error, must be a multiple of 32",
         ),
+        (
+            "model:\n  detector: teacher\ncameras:\n  - id: a\n    source: y\n    adaptation: {enabled: true}\n",
+            "f.yaml:6:27: cameras[0].adaptation.enabled: adaptation fine-tunes SARM weights",
+        ),
+        (
+            "cameras:\n  - id: a\n    source: y\n    adaptation:\n      frames: 2\n",
+            "f.yaml:5:15: cameras[0].adaptation.frames: Input should be greater than or equal to 4",
+        ),
         ("x: [\n", "f.yaml:2:1: invalid YAML"),
         ("- 1\n", "f.yaml:1:1: the file must be a mapping"),
     ],

@@ -133,3 +133,27 @@ def test_ids_trails_lines_and_zones_are_drawn() -> None:
     assert (out[55:145, 205:295] == ZONE).all(axis=-1).any()  # the zone's circle
     assert (out[145:165, 90:115] > 200).all(axis=-1).any()  # the id "1" in white by the box centre
     assert (out[158:163, 80:95] != 0).any()  # the trail behind it
+
+
+@pytest.mark.parametrize("appearance", [True, False])
+def test_tracker_gets_colour_descriptors_when_set(constant_detector, appearance: bool) -> None:  # type: ignore[no-untyped-def]
+    hub = make_hub("a")
+    camera = CameraConfig.model_validate({"id": "a", "source": "x", "tracking": {"appearance": appearance}})
+    pipeline = Pipeline([camera], hub, constant_detector, ModelConfig(smoothing_window=1), VideoConfig())
+    snapshots: list[CountSnapshot] = []
+    hub.get("a").counts.subscribe(snapshots.append)  # type: ignore[union-attr]
+    pipeline.start()
+    try:
+        for i in range(2):
+            pipeline.mailbox("a").put(_frame(i))
+            assert wait_until(lambda i=i: len(snapshots) > i, timeout=20.0)
+    finally:
+        pipeline.stop()
+    tracking = pipeline.slots[0].tracking
+    assert tracking is not None and tracking.tracker.tracks
+    features = [t.feature for t in tracking.tracker.tracks]
+    if appearance:  # each track's running colour descriptor, from the frame under its box
+        assert all(f is not None and f.shape == (6,) for f in features)
+    else:
+        assert all(f is None for f in features)
+    assert [len(s.detections) for s in snapshots] == [16, 16]

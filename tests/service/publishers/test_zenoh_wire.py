@@ -6,7 +6,7 @@ import pytest
 
 from clients.wire import VIDEO_ATTACHMENT, decode_video_attachment, encode_video_attachment
 from service.publishers.buffers import DropOldest, LatestMailbox
-from service.publishers.zenoh_wire import BadQuery, parse_history_request
+from service.publishers.zenoh_wire import BadQuery, parse_history_request, parse_range_request
 from service.types import VideoSample
 
 
@@ -49,6 +49,23 @@ def test_history_parameters_defaults_and_iso() -> None:
 def test_history_parameters_rejected_with_a_reason(params: dict[str, str], word: str) -> None:
     with pytest.raises(BadQuery, match=word):
         parse_history_request(params, now=1000.0)
+
+
+def test_range_parameters_of_zone_and_line_history_share_the_rules_but_take_no_step() -> None:
+    req = parse_range_request({}, now=10_000.0)
+    assert (req.since, req.until, req.limit) == (6400.0, 10_000.0, 1000)
+    req = parse_range_request(
+        {"since": "2026-01-01T12:00:00Z", "until": "1767272400", "limit": "5", "_anyke": ""}
+    )
+    assert (req.since, req.until, req.limit) == (1_767_268_800.0, 1_767_272_400.0, 5)
+    for params, word in (
+        ({"step": "60"}, "unknown"),
+        ({"since": "noon"}, "since"),
+        ({"since": "20", "until": "10"}, "before"),
+        ({"limit": "10001"}, "limit"),
+    ):
+        with pytest.raises(BadQuery, match=word):
+            parse_range_request(params, now=1000.0)
 
 
 def test_buffers_are_bounded_and_count_what_they_drop() -> None:

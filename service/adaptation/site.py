@@ -1,0 +1,332 @@
+"""``SiteAdapter``: one camera's label-free site adaptation, run by the daemon in the background.
+
+The loop, on its own thread, for a camera with ``adaptation.enabled``:
+
+1. **collecting**: every ``interval_s`` it looks at the camera's newest decoded frame (the detection
+   worker's mailbox, read without taking it and without a copy) and keeps it when it differs from the
+   last one kept (``FrameCollector``), until ``frames`` are on disk;
+2. **adapting**: it runs ``python -m service adapt`` on them in a child process at niceness ``nice``
+   with ``threads`` threads (so it takes only CPU the daemon leaves, and a crash or an out-of-memory
+   kill there never touches the daemon): the teacher labels the frames, the camera's starting weights
+   are fine-tuned within ``minutes``, and their agreement with the teacher on held-back frames is
+   measured before and after;
+3. **adapted** or **rejected**: when the adapted weights beat the starting ones by ``min_gain`` AP50
+   they become the camera's (``site.pt``; swapped between two detection passes, video and counts go
+   on), else the camera keeps its weights; **failed** when the process failed;
+4. after ``repeat_h`` hours (when set) it collects fresh frames and adapts again.
+
+Everything lives in ``{data_dir}/adaptation/{camera}/``: ``frames/``, ``site.pt``, ``status.json``,
+``adapt.log`` (the child's output). A restart runs ``site.pt`` again when it was adapted from the
+weights the camera starts from now (the file records their checksum), and does not run a rejected
+adaptation of them again (until ``repeat_h``); a failed or interrupted one is tried again at once
+from the frames on disk, and so is everything when the configured weights changed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from models.errors import WeightsError
+from models.weights import load_weights
+from service.adaptation.collector import FrameCollector
+from service.config.model import AdaptationConfig
+from service.hub import CameraHub
+from service.sources.frame import LatestFrame
+from service.types import AdaptationState, AdaptationStatus
+
+log = logging.getLogger(__name__)
+
+STOP_GRACE_S = 2.0
+"""A child process still running at shutdown gets SIGTERM, then SIGKILL after this long."""
+ERROR_CHARS = 300
+"""Longest error text kept in the status."""
+
+AdaptCommand = Callable[[Path, Path, Path, Path, AdaptationConfig], list[str]]
+"""``(frames folder, starting weights, output file, work folder, settings) -> argv`` of the child."""
+
+
+def adapt_command(frames: Path, init: Path, out: Path, work: Path, cfg: AdaptationConfig) -> list[str]:
+    """The ``occupancy adapt`` command line the adapter runs (the daemon's own interpreter)."""
+    return [
+        sys.executable, "-m", "service", "adapt",
+        "--source", str(frames), "--weights", str(init), "--out", str(out), "--work", str(work),
+        "--minutes", f"{cfg.minutes:g}", "--threads", str(cfg.threads), "--max-frames", str(cfg.frames),
+        "--min-change", "0", "--no-progress", "--json",
+    ]  # fmt: skip
+
+
+def adapted_from(weights: Path) -> str | None:
+    """The checksum of the weights ``weights`` was adapted from (None: not an adapted file, or unreadable)."""
+    try:
+        _, meta = load_weights(weights)
+    except (WeightsError, OSError):
+        return None
+    record = meta.recipe.get("adapt") if isinstance(meta.recipe, dict) else None
+    return str(record["init_sha256"]) if isinstance(record, dict) and "init_sha256" in record else None
+
+
+def weights_checksum(weights: Path) -> str | None:
+    """``meta.sha256`` of a weights file (None when it does not load)."""
+    try:
+        return load_weights(weights)[1].sha256
+    except (WeightsError, OSError):
+        return None
+
+
+class SiteAdapter:
+    """The background adaptation of one camera (see the module docstring).
+
+    Args:
+        camera_id: the camera; cfg: its ``adaptation`` section.
+        folder: its folder (``{data_dir}/adaptation/{camera}``), created.
+        init: the weights the camera starts from (its own, else ``model.weights``, else the default).
+        command: builds the child's argv (``adapt_command``; tests may run another real program).
+
+    ``weights_to_run(init)`` says which file the camera should run; ``start(cam, mailbox, load,
+    swap)`` starts the thread, with ``load(path) -> detector`` and ``swap(detector)`` for the switch.
+    """
+
+    def __init__(
+        self,
+        camera_id: str,
+        cfg: AdaptationConfig,
+        folder: Path,
+        init: Path,
+        *,
+        command: AdaptCommand = adapt_command,
+    ) -> None:
+        self.camera_id, self.cfg, self.folder, self.init, self.command = camera_id, cfg, folder, init, command
+        folder.mkdir(parents=True, exist_ok=True)
+        self.site = folder / "site.pt"
+        self.collector = FrameCollector(folder / "frames", needed=cfg.frames, min_change=cfg.min_change)
+        self._stop = threading.Event()
+        self._restart = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"adapt-{camera_id}", daemon=True)
+        self._process: subprocess.Popen[bytes] | None = None
+        self._cam: CameraHub | None = None
+        self._mailbox: LatestFrame | None = None
+        self._load: Callable[[Path], Any] | None = None
+        self._swap: Callable[[Any], None] | None = None
+        self._init_checksum = weights_checksum(init)
+        self.status = self._restored_status()
+
+    # -- state on disk ----------------------------------------------------------------------------
+    def _restored_status(self) -> AdaptationStatus:
+        """What ``status.json`` and ``site.pt`` say, for the weights the camera starts from now: adapted
+        when ``site.pt`` was adapted from them; rejected when the last run from them was (it is not
+        run again until ``repeat_h``); else collecting (a full set of frames adapts at once, so a run
+        that failed or was cut by a stop is tried again)."""
+        saved = self._read_status()
+        runs = int(saved.get("runs", 0))
+        kept = {k: saved.get(k) for k in ("started_at", "finished_at", "before", "after")}
+        frames, now = self.collector.count, time.time()
+        if self.site.is_file() and adapted_from(self.site) == self._init_checksum:
+            return AdaptationStatus(AdaptationState.ADAPTED, frames, self.cfg.frames, now, **kept,
+                                    weights=str(self.site), runs=max(runs, 1))  # fmt: skip
+        if saved.get("state") == "rejected" and saved.get("init_sha256") == self._init_checksum:
+            return AdaptationStatus(AdaptationState.REJECTED, frames, self.cfg.frames, now, **kept, runs=runs)
+        return AdaptationStatus(AdaptationState.COLLECTING, frames, self.cfg.frames, now, runs=runs)
+
+    def _read_status(self) -> dict[str, Any]:
+        try:
+            doc = json.loads((self.folder / "status.json").read_text())
+        except (OSError, ValueError):
+            return {}
+        return doc if isinstance(doc, dict) else {}
+
+    def _set(self, status: AdaptationStatus) -> None:
+        self.status = status
+        if self._cam is not None:
+            self._cam.adaptation = status
+        doc = {
+            "state": str(status.state), "frames": status.frames, "started_at": status.started_at,
+            "finished_at": status.finished_at, "before": status.before, "after": status.after,
+            "weights": status.weights, "error": status.error, "runs": status.runs,
+            "init_sha256": self._init_checksum,
+        }  # fmt: skip
+        partial = self.folder / "status.json.part"
+        try:
+            partial.write_text(json.dumps(doc))
+            os.replace(partial, self.folder / "status.json")
+        except OSError as err:  # a full disk costs the record, not the adaptation
+            log.warning("camera %s: adaptation status not saved: %s", self.camera_id, err)
+
+    # -- what runs ----------------------------------------------------------------------------------
+    def weights_to_run(self, init: Path | None = None) -> Path:
+        """The file the camera should run when it starts from ``init`` (default: the current one):
+        ``site.pt`` when it was adapted from that file, else ``init``; when ``init``'s content changed
+        (new configured weights) a running adaptation starts over from the frames on disk."""
+        if init is not None:
+            self.init = init
+        checksum = weights_checksum(self.init)
+        changed, self._init_checksum = checksum != self._init_checksum, checksum
+        if self.status.state == AdaptationState.ADAPTED and adapted_from(self.site) == checksum:
+            return self.site
+        if changed and self._thread.is_alive():
+            self._restart.set()
+            self._end_process()
+            self._set(AdaptationStatus(AdaptationState.COLLECTING, self.collector.count, self.cfg.frames,
+                                       time.time(), runs=self.status.runs))  # fmt: skip
+        return self.init
+
+    # -- thread -----------------------------------------------------------------------------------
+    def start(
+        self, cam: CameraHub, mailbox: LatestFrame, load: Callable[[Path], Any], swap: Callable[[Any], None]
+    ) -> None:
+        self._cam, self._mailbox, self._load, self._swap = cam, mailbox, load, swap
+        cam.adaptation = self.status
+        self._thread.start()
+
+    def request_stop(self) -> None:
+        """Tell the thread to stop and the child process (if any) to terminate; returns at once."""
+        self._stop.set()
+        self._end_process()
+
+    def stop(self) -> None:
+        """Stop the thread and any child process (the frames stay for the next start)."""
+        self.request_stop()
+        if self._thread.is_alive():
+            self._thread.join(timeout=STOP_GRACE_S)
+        process = self._process
+        if process is not None and process.poll() is None:
+            process.kill()  # it ignored SIGTERM
+            self._thread.join(timeout=1.0)
+
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._restart.clear()
+            state = self.status.state
+            if state == AdaptationState.COLLECTING:
+                self._collect()
+            elif state == AdaptationState.ADAPTING:
+                self._adapt()
+            else:
+                self._wait_to_repeat()
+
+    def _collect(self) -> None:
+        seen = -1
+        while not self._stop.is_set() and not self._restart.is_set() and not self.collector.full:
+            frame = self._mailbox.peek() if self._mailbox is not None else None
+            if frame is not None and frame.index != seen:
+                seen = frame.index
+                try:
+                    kept = self.collector.offer(frame.image)
+                except OSError as err:  # a full or read-only data dir: try again later
+                    self._set(
+                        replace(self.status, updated_at=time.time(), error=f"cannot keep a frame: {err}")
+                    )
+                    self._stop.wait(max(10.0, self.cfg.interval_s))
+                    continue
+                if kept:
+                    self._set(
+                        replace(self.status, frames=self.collector.count, updated_at=time.time(), error=None)
+                    )
+                    self._stop.wait(self.cfg.interval_s)
+                    continue
+            self._stop.wait(min(1.0, max(0.05, self.cfg.interval_s)))
+        if self.collector.full and not self._stop.is_set() and not self._restart.is_set():
+            self._set(replace(self.status, state=AdaptationState.ADAPTING, frames=self.collector.count,
+                              updated_at=time.time(), started_at=time.time(), error=None))  # fmt: skip
+
+    def _adapt(self) -> None:
+        out = self.folder / "site-new.pt"
+        work = self.folder / "work"
+        shutil.rmtree(work, ignore_errors=True)
+        out.unlink(missing_ok=True)
+        argv = self.command(self.collector.folder, self.init, out, work, self.cfg)
+        env = {**os.environ, "OMP_NUM_THREADS": str(self.cfg.threads)}
+        log.warning("camera %s: adapting the weights to this camera (%d frames, %g min)",
+                    self.camera_id, self.collector.count, self.cfg.minutes)  # fmt: skip
+        try:
+            with open(self.folder / "adapt.log", "wb") as logfile:
+                self._process = subprocess.Popen(
+                    argv, stdout=subprocess.PIPE, stderr=logfile, stdin=subprocess.DEVNULL, env=env
+                )
+                with contextlib.suppress(
+                    OSError
+                ):  # the child started single-threaded: its threads inherit this
+                    os.setpriority(os.PRIO_PROCESS, self._process.pid, self.cfg.nice)
+                stdout, _ = self._process.communicate()
+                code = self._process.returncode
+        except OSError as err:
+            self._finish(AdaptationState.FAILED, error=f"cannot run the adaptation: {err}")
+            return
+        finally:
+            self._process = None
+            shutil.rmtree(work, ignore_errors=True)
+        if self._stop.is_set() or self._restart.is_set():
+            out.unlink(missing_ok=True)
+            return  # interrupted: the next start adapts again from the frames on disk
+        if code != 0:
+            self._finish(AdaptationState.FAILED, error=self._failure(code))
+            return
+        try:
+            summary = json.loads(stdout.decode(errors="replace").strip().splitlines()[-1])
+            before, after = dict(summary["before"]), dict(summary["after"])
+        except (ValueError, IndexError, KeyError, TypeError):
+            self._finish(AdaptationState.FAILED, error="the adaptation printed no summary (see adapt.log)")
+            return
+        gain = float(after["ap50"]) - float(before["ap50"])
+        if gain < self.cfg.min_gain:
+            out.unlink(missing_ok=True)
+            log.warning("camera %s: adapted weights not used: AP50 agreement %.3f -> %.3f (min gain %.3f)",
+                        self.camera_id, before["ap50"], after["ap50"], self.cfg.min_gain)  # fmt: skip
+            self._finish(AdaptationState.REJECTED, before=before, after=after)
+            return
+        try:
+            detector = self._load(out) if self._load is not None else None
+        except Exception as err:
+            out.unlink(missing_ok=True)
+            self._finish(AdaptationState.FAILED, error=f"the adapted weights do not load: {err}")
+            return
+        os.replace(out, self.site)
+        if self._swap is not None and detector is not None:
+            self._swap(detector)
+        log.warning("camera %s: now runs its adapted weights: AP50 agreement %.3f -> %.3f",
+                    self.camera_id, before["ap50"], after["ap50"])  # fmt: skip
+        self._finish(AdaptationState.ADAPTED, before=before, after=after, weights=str(self.site))
+
+    def _failure(self, code: int) -> str:
+        try:
+            lines = (self.folder / "adapt.log").read_text(errors="replace").strip().splitlines()
+        except OSError:
+            lines = []
+        last = lines[-1] if lines else "no output"
+        return f"the adaptation exited with {code}: {last}"[:ERROR_CHARS]
+
+    def _finish(self, state: AdaptationState, **fields: Any) -> None:
+        if state == AdaptationState.FAILED:
+            log.error("camera %s: site adaptation failed: %s", self.camera_id, fields.get("error"))
+        now = time.time()
+        self._set(replace(self.status, state=state, updated_at=now, finished_at=now,
+                          runs=self.status.runs + 1, **fields))  # fmt: skip
+
+    def _wait_to_repeat(self) -> None:
+        if self.cfg.repeat_h <= 0:
+            self._stop.wait(1.0)  # until stopped, or until new weights restart the adaptation
+            return
+        due = (self.status.finished_at or time.time()) + self.cfg.repeat_h * 3600.0
+        if self._stop.wait(min(60.0, max(0.0, due - time.time()))) or time.time() < due:
+            return
+        self.collector.clear()
+        self._set(replace(self.status, state=AdaptationState.COLLECTING, frames=0, updated_at=time.time()))
+
+    def _end_process(self) -> None:
+        process = self._process
+        if process is not None and process.poll() is None:
+            process.terminate()
