@@ -1,6 +1,7 @@
 // The dashboard ("/"): a card per camera (people: the smoothed count rounded, the number burned
 // into the video; the raw count of the latest pass; state, thumbnail, last hour; the camera's zones
-// and counting lines when it has any) and the building total. Live updates come from each camera's
+// and counting lines when it has any; where its background site adaptation stands when it has one)
+// and the building total. Live updates come from each camera's
 // events WebSocket (CameraFeed), with HTTP polling while a socket is down; zones and lines come
 // with the events (`zones`, `lines` messages), fetched at the start, every 30 s while the socket is
 // up (a camera without any sends none) and every 2 s while it is down.
@@ -122,6 +123,7 @@ class Card {
         </div>
         <dl class="figures zones" aria-label="Zones" hidden></dl>
         <dl class="figures lines" aria-label="Counting lines" hidden></dl>
+        <p class="adaptation" aria-label="Site adaptation" hidden></p>
         <canvas class="chart" aria-label="Count over the last hour" role="img"></canvas>
         <p class="stream-links" hidden></p>
       </div>`;
@@ -138,6 +140,9 @@ class Card {
     this.zonesEl.dataset.zonesFor = cam.id;
     this.linesEl = el.querySelector(".lines");
     this.linesEl.dataset.linesFor = cam.id;
+    this.adaptEl = el.querySelector(".adaptation");
+    this.adaptEl.dataset.adaptationFor = cam.id;
+    this.adaptationOff = false; // set by the first 404 (adaptation.enabled is off): not asked again
     this.analyticsTimer = 0;
     this.analyticsAt = 0;
     this.analyticsBusy = false;
@@ -208,13 +213,19 @@ class Card {
     if (!document.hidden && due) {
       this.analyticsAt = Date.now();
       this.analyticsBusy = true;
-      const [zones, lines] = await Promise.allSettled([
+      const [zones, lines, adaptation] = await Promise.allSettled([
         getJson(cameraPath(this.id, "zones")),
         getJson(cameraPath(this.id, "lines")),
+        this.adaptationOff ? Promise.resolve(null) : getJson(cameraPath(this.id, "adaptation")),
       ]);
       this.analyticsBusy = false;
       if (zones.status === "fulfilled") this.showZones(zones.value.zones || []);
       if (lines.status === "fulfilled") this.showLines(lines.value.lines || []);
+      if (adaptation.status === "fulfilled" && adaptation.value) this.showAdaptation(adaptation.value);
+      if (adaptation.status === "rejected" && adaptation.reason && adaptation.reason.status === 404) {
+        this.adaptationOff = true;
+        this.adaptEl.hidden = true;
+      }
       if (zones.status === "fulfilled" && lines.status === "fulfilled") this.el.dataset.figures = "loaded";
     }
     this.analyticsTimer = setTimeout(() => this.loadAnalytics({ force: false }), ANALYTICS_MS);
@@ -239,6 +250,23 @@ class Card {
         ["out", String(l.out), "lineOut"],
       ]),
     );
+  }
+
+  /** The camera's background site adaptation (`cameras[].adaptation`): where it stands. */
+  showAdaptation(doc) {
+    const ap = (figures) => (figures && typeof figures.ap50 === "number" ? figures.ap50.toFixed(2) : "–");
+    const gain = `AP50 ${ap(doc.before)} → ${ap(doc.after)} against the teacher`;
+    const text = {
+      collecting: `Adapting to this camera: ${doc.frames}/${doc.frames_needed} frames collected`,
+      adapting: "Adapting to this camera: fine-tuning in the background",
+      adapted: `Adapted to this camera: ${gain}`,
+      rejected: `Adaptation kept the weights it had: ${gain}`,
+      failed: `Adaptation failed: ${doc.error || "see adapt.log"}`,
+    }[doc.state];
+    this.adaptEl.textContent = text || `Adaptation: ${doc.state}`;
+    this.adaptEl.dataset.adaptationState = doc.state;
+    this.adaptEl.title = doc.weights ? `weights: ${doc.weights}` : "";
+    this.adaptEl.hidden = false;
   }
 
   /** One row per item in `box`, which is hidden when there are none. */

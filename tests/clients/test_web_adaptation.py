@@ -1,0 +1,68 @@
+"""The dashboard's site-adaptation line, in real headless Chromium against a real daemon: camera
+``cam0`` adapts in the background (``adaptation.enabled``; it needs 2000 frames an hour apart, so it
+stays collecting), camera ``lobby`` does not adapt, so its card shows no adaptation line and asks
+the route once."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from clients_support import PHONE
+
+SETTINGS = {"cam0": {"adaptation": {"enabled": True, "frames": 2000, "interval_s": 3600}}}
+
+READ = """(() => {
+  const el = document.querySelector('[data-adaptation-for="%s"]');
+  if (!el) return null;
+  return {
+    hidden: el.hidden || getComputedStyle(el).display === 'none',
+    state: el.dataset.adaptationState || null,
+    text: el.textContent.trim(),
+    loaded: el.closest('[data-camera]').dataset.figures === 'loaded',
+  };
+})()"""
+
+
+def read(page: Any, camera: str) -> dict[str, Any] | None:
+    result = page.evaluate(READ % camera)
+    return result if isinstance(result, dict) else None
+
+
+def test_dashboard_shows_where_a_cameras_adaptation_stands(
+    browser: Any, daemons: Any, artifacts: Path
+) -> None:
+    daemon = daemons.start(cameras=("cam0", "lobby"), analytics=SETTINGS)
+    context = browser.new_context(**PHONE)
+    errors: list[str] = []
+    asked: list[str] = []
+    try:
+        page = context.new_page()
+        page.on("pageerror", lambda err: errors.append(str(err)))
+        page.on("request", lambda r: asked.append(r.url.split("?")[0]))
+        page.goto(f"http://127.0.0.1:{daemon.http_port}/")
+        deadline = time.monotonic() + 60
+        cam0 = read(page, "cam0")
+        while time.monotonic() < deadline and not (cam0 and cam0["state"] and "1/2000" in cam0["text"]):
+            time.sleep(0.3)
+            cam0 = read(page, "cam0")
+        lobby = read(page, "lobby")
+        while time.monotonic() < deadline and not (lobby and lobby["loaded"]):
+            time.sleep(0.3)
+            lobby = read(page, "lobby")
+        zones = "/cameras/lobby/zones"  # the lobby card's second round of figures: 30 s while live
+        while time.monotonic() < deadline + 40 and sum(u.endswith(zones) for u in asked) < 2:
+            page.wait_for_timeout(300)  # (Playwright delivers request events only inside its calls)
+        zone_rounds = sum(u.endswith(zones) for u in asked)
+        page.screenshot(path=str(artifacts / "dashboard-adaptation-phone.png"), full_page=True)
+    finally:
+        context.close()
+    assert cam0 is not None and not cam0["hidden"], cam0
+    assert cam0["state"] == "collecting" and "1/2000 frames collected" in cam0["text"], cam0
+    assert lobby is not None and lobby["loaded"] and lobby["hidden"] and lobby["state"] is None, lobby
+    assert zone_rounds >= 2, asked
+    lobby_asks = [u for u in asked if u.endswith("/cameras/lobby/adaptation")]
+    assert len(lobby_asks) == 1, lobby_asks  # after the first 404 it is not asked again
+    assert any(u.endswith("/cameras/cam0/adaptation") for u in asked)
+    assert not errors, errors
