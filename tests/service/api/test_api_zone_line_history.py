@@ -8,34 +8,19 @@ from pathlib import Path
 
 import httpx
 import pytest
+from figure_history import T0, figure_store
 
 from service.api import create_app
 from service.api.server import ApiServer
 from service.config.model import HttpConfig
 from service.hub import Hub
 from service.store import HistoryStore
-from service.types import CameraInfo, CountSnapshot, LineFigure, ZoneFigure
-
-T0 = 1_767_268_800.0  # 2026-01-01T12:00:00Z
-
-
-def _snap(t: float, visits: tuple[tuple[int, float, float], ...] = (), crossings: tuple[tuple[int, str], ...] = ()) -> CountSnapshot:  # fmt: skip
-    return CountSnapshot(
-        "lobby", 0, 0.0, t, 0,
-        zones=(ZoneFigure("desk", 0, 0.0, 0.0, (), visits),),
-        lines=(LineFigure("door", 0, 0, crossings),),
-    )  # fmt: skip
+from service.types import CameraInfo
 
 
 @pytest.fixture
 def store(tmp_path: Path) -> Iterator[HistoryStore]:
-    history = HistoryStore(tmp_path, flush_interval_s=60)
-    history.record(_snap(T0 + 10, visits=((1, T0, T0 + 10), (2, T0 + 4, T0 + 10))))  # 10 s, 6 s
-    history.record(_snap(T0 + 30, visits=((3, T0 + 28, T0 + 30),)))  # 2 s
-    history.record(_snap(T0 + 5, crossings=((1, "in"),)))
-    history.record(_snap(T0 + 6.25, crossings=((2, "in"), (3, "out"))))
-    history.record(_snap(T0 + 40, crossings=((4, "out"),)))
-    assert history.flush()
+    history = figure_store(tmp_path)
     yield history
     history.close()
 

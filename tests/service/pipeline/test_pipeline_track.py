@@ -22,23 +22,30 @@ def _frame(index: int) -> Frame:
     return Frame(image, index, time.monotonic(), time.time(), original_size=(320, 320))
 
 
-def test_published_boxes_carry_stable_track_ids(constant_detector) -> None:  # type: ignore[no-untyped-def]
+def _passes(camera: CameraConfig, detector: object, frames: int) -> tuple[Pipeline, list[CountSnapshot]]:
+    """Run ``frames`` frames through a pipeline of ``camera`` (id ``a``), one pass each; the stopped
+    pipeline and the snapshots it published."""
     hub = make_hub("a")
+    pipeline = Pipeline([camera], hub, detector, ModelConfig(smoothing_window=1), VideoConfig())  # type: ignore[arg-type]
+    snapshots: list[CountSnapshot] = []
+    hub.get("a").counts.subscribe(snapshots.append)  # type: ignore[union-attr]
+    pipeline.start()
+    try:
+        for i in range(frames):
+            pipeline.mailbox("a").put(_frame(i))
+            assert wait_until(lambda i=i: len(snapshots) > i, timeout=20.0)
+    finally:
+        pipeline.stop()
+    return pipeline, snapshots
+
+
+def test_published_boxes_carry_stable_track_ids(constant_detector) -> None:  # type: ignore[no-untyped-def]
     camera = CameraConfig.model_validate({
         "id": "a", "source": "x",
         "zones": [{"id": "corner", "type": "polygon", "points": [[0, 0], [160, 0], [160, 160], [0, 160]]}],
         "tracking": {"count": "tracks"},
     })  # fmt: skip
-    pipeline = Pipeline([camera], hub, constant_detector, ModelConfig(smoothing_window=1), VideoConfig())
-    snapshots: list[CountSnapshot] = []
-    hub.get("a").counts.subscribe(snapshots.append)  # type: ignore[union-attr]
-    pipeline.start()
-    try:
-        for i in range(3):
-            pipeline.mailbox("a").put(_frame(i))
-            assert wait_until(lambda i=i: len(snapshots) > i, timeout=20.0)
-    finally:
-        pipeline.stop()
+    pipeline, snapshots = _passes(camera, constant_detector, 3)
     # the constant detector's 16 boxes: confirmed at once (first pass), the same ids on every pass
     ids = [sorted(d.track_id for d in s.detections if d.track_id is not None) for s in snapshots]
     assert ids[0] == list(range(1, 17)) and ids[1] == ids[0] and ids[2] == ids[0]
@@ -137,18 +144,8 @@ def test_ids_trails_lines_and_zones_are_drawn() -> None:
 
 @pytest.mark.parametrize("appearance", [True, False])
 def test_tracker_gets_colour_descriptors_when_set(constant_detector, appearance: bool) -> None:  # type: ignore[no-untyped-def]
-    hub = make_hub("a")
     camera = CameraConfig.model_validate({"id": "a", "source": "x", "tracking": {"appearance": appearance}})
-    pipeline = Pipeline([camera], hub, constant_detector, ModelConfig(smoothing_window=1), VideoConfig())
-    snapshots: list[CountSnapshot] = []
-    hub.get("a").counts.subscribe(snapshots.append)  # type: ignore[union-attr]
-    pipeline.start()
-    try:
-        for i in range(2):
-            pipeline.mailbox("a").put(_frame(i))
-            assert wait_until(lambda i=i: len(snapshots) > i, timeout=20.0)
-    finally:
-        pipeline.stop()
+    pipeline, snapshots = _passes(camera, constant_detector, 2)
     tracking = pipeline.slots[0].tracking
     assert tracking is not None and tracking.tracker.tracks
     features = [t.feature for t in tracking.tracker.tracks]

@@ -11,6 +11,7 @@ from pathlib import Path
 import httpx
 import pytest
 import zenoh
+from figure_history import T0, figure_store
 from polling import wait_until
 from zenoh_support import free_port, open_session
 
@@ -20,19 +21,9 @@ from service.config.model import HttpConfig, ZenohConfig
 from service.hub import Hub
 from service.publishers.zenoh import ZenohPublisher
 from service.store import HistoryStore
-from service.types import CameraInfo, CountSnapshot, LineFigure, ZoneFigure
+from service.types import CameraInfo
 
 pytestmark = pytest.mark.timeout(60)
-
-T0 = 1_767_268_800.0  # 2026-01-01T12:00:00Z
-
-
-def _snap(t: float, visits: tuple[tuple[int, float, float], ...] = (), crossings: tuple[tuple[int, str], ...] = ()) -> CountSnapshot:  # fmt: skip
-    return CountSnapshot(
-        "lobby", 0, 0.0, t, 0,
-        zones=(ZoneFigure("desk", 0, 0.0, 0.0, (), visits),),
-        lines=(LineFigure("door", 0, 0, crossings),),
-    )  # fmt: skip
 
 
 def _hub() -> Hub:
@@ -41,13 +32,7 @@ def _hub() -> Hub:
 
 @pytest.fixture
 def store(tmp_path: Path) -> Iterator[HistoryStore]:
-    history = HistoryStore(tmp_path, flush_interval_s=60)
-    history.record(_snap(T0 + 10, visits=((1, T0, T0 + 10), (2, T0 + 4, T0 + 10))))  # 10 s, 6 s
-    history.record(_snap(T0 + 30, visits=((3, T0 + 28, T0 + 30),)))  # 2 s
-    history.record(_snap(T0 + 5, crossings=((1, "in"),)))
-    history.record(_snap(T0 + 6.25, crossings=((2, "in"), (3, "out"))))
-    history.record(_snap(T0 + 40, crossings=((4, "out"),)))
-    assert history.flush()
+    history = figure_store(tmp_path)
     yield history
     history.close()
 
