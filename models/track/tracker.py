@@ -32,7 +32,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from models.boxes import BOX_DIM
-from models.iou import rotated_iou
+from models.iou import np_box_table, np_near_pairs, np_table_iou, rotated_iou
 from models.track.appearance import colour_distance
 from models.track.motion import Array, FisheyeMotion
 
@@ -280,12 +280,16 @@ class Tracker:
         """``[N]`` whether each box overlaps another box of the frame (at ``low_score`` or more) by
         more than ``appearance_overlap`` (rotated IoU): its colours are partly the other person's."""
         mixed = np.zeros(len(boxes), dtype=bool)
-        if self.config.appearance_overlap < 1.0 and len(boxes) > 1:
-            t = torch.from_numpy(boxes)
-            iou = rotated_iou(t, t).numpy()
-            np.fill_diagonal(iou, 0.0)
-            iou[:, scores < self.config.low_score] = 0.0
-            mixed = iou.max(axis=1) > self.config.appearance_overlap
+        limit = self.config.appearance_overlap
+        if limit < 1.0 and len(boxes) > 1:
+            table = np_box_table(boxes)
+            alive = np.flatnonzero(boxes[:, 2] * boxes[:, 3] > 0)
+            i, j = np_near_pairs(table, alive, alive, min_iou=limit, after=True)  # i < j, may exceed it
+            if i.size:
+                over = np_table_iou(np.take(table, i, axis=1), np.take(table, j, axis=1)) > limit
+                low = self.config.low_score
+                mixed[i[over & (scores[j] >= low)]] = True
+                mixed[j[over & (scores[i] >= low)]] = True
         return mixed
 
     @staticmethod
