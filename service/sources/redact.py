@@ -36,12 +36,20 @@ def redact_url(url: str) -> str:
         return _USERINFO.sub(lambda m: m.group("scheme") + "***@", url)
 
 
+SHORT_SECRET = 4
+"""Secrets shorter than this are replaced only where they stand alone (not inside a longer word):
+a user called ``u`` must not turn "Connection refused" into "Connection ref***sed"."""
+
+
 def redact_text(text: str, secrets: tuple[str, ...]) -> str:
-    """Replace every URL with credentials and every literal secret in ``text`` (an error message)."""
+    """Replace every URL with credentials and every literal secret in ``text`` (an error message);
+    a secret shorter than ``SHORT_SECRET`` characters only where no letter or digit touches it."""
     text = _USERINFO.sub(lambda m: m.group("scheme") + "***@", text)
     for secret in secrets:
-        if secret:
+        if len(secret) >= SHORT_SECRET:
             text = text.replace(secret, "***")
+        elif secret:
+            text = re.sub(rf"(?<![A-Za-z0-9]){re.escape(secret)}(?![A-Za-z0-9])", "***", text)
     return text
 
 

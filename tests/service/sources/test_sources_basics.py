@@ -34,6 +34,13 @@ def test_redact_text_removes_secrets_from_ffmpeg_messages() -> None:
     assert "p%40ss" not in cleaned and "p@ss" not in cleaned
 
 
+def test_short_secrets_are_removed_only_where_they_stand_alone() -> None:
+    url = "rtsp://u:pw@10.0.0.5/s1"
+    message = "cannot open: Connection refused (user u, password pw, 'pw', u:pw)"
+    cleaned = redact_text(message, url_secrets(url))
+    assert cleaned == "cannot open: Connection refused (user ***, password ***, '***', ***:***)"
+
+
 def frame(i: int) -> Frame:
     return Frame(np.zeros((2, 2, 3), np.uint8), i, time.monotonic(), time.time())
 
