@@ -150,10 +150,11 @@ class Daemon:
         cfg = self.config
         cfg.http.token = resolve_token(cfg.http)  # the environment's wins, as in the API; never printed
         detector = self._detector or load_configured_detector(cfg)
-        own = {c.id: load_configured_detector(cfg, c.weights) for c in self.cameras if c.weights is not None}
         self.adapters = self._site_adapters()
-        for camera_id, adapter in self.adapters.items():  # an adapting camera has its own detector
-            own[camera_id] = load_configured_detector(cfg, adapter.weights_to_run())
+        own_weights = {c.id: c.weights for c in self.cameras if c.weights is not None}
+        # an adapting camera has its own detector: its adapted weights, else the ones it starts from
+        own_weights.update({camera_id: a.weights_to_run() for camera_id, a in self.adapters.items()})
+        own = {camera_id: load_configured_detector(cfg, path) for camera_id, path in own_weights.items()}
         self._start_store()
         sinks = [self.store.record] if self.store is not None else []
         self.pipeline = Pipeline(

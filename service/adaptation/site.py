@@ -166,19 +166,19 @@ class SiteAdapter:
     # -- what runs ----------------------------------------------------------------------------------
     def weights_to_run(self, init: Path | None = None) -> Path:
         """The file the camera should run when it starts from ``init`` (default: the current one):
-        ``site.pt`` when it was adapted from that file, else ``init``; when ``init``'s content changed
-        (new configured weights) a running adaptation starts over from the frames on disk."""
+        ``site.pt`` while it is adapted from that file's content, else ``init``; when ``init``'s
+        content changed (new configured weights) the adaptation starts over from the frames on disk."""
         if init is not None:
             self.init = init
-        checksum = weights_checksum(self.init)
-        changed, self._init_checksum = checksum != self._init_checksum, checksum
-        if self.status.state == AdaptationState.ADAPTED and adapted_from(self.site) == checksum:
-            return self.site
-        if changed and self._thread.is_alive():
-            self._restart.set()
-            self._end_process()
-            self._set(AdaptationStatus(AdaptationState.COLLECTING, self.collector.count, self.cfg.frames,
-                                       time.time(), runs=self.status.runs))  # fmt: skip
+        checksum = self._init_checksum if init is None else weights_checksum(self.init)
+        if checksum == self._init_checksum:  # an adapted site.pt was adapted from this content
+            adapted = self.status.state == AdaptationState.ADAPTED and self.site.is_file()
+            return self.site if adapted else self.init
+        self._init_checksum = checksum
+        self._restart.set()
+        self._end_process()
+        self._set(AdaptationStatus(AdaptationState.COLLECTING, self.collector.count, self.cfg.frames,
+                                   time.time(), runs=self.status.runs))  # fmt: skip
         return self.init
 
     # -- thread -----------------------------------------------------------------------------------
