@@ -44,7 +44,7 @@ cameras:                          # the cameras; ids must be unique
       hold_passes: 5              # count tracks: a track missed this many passes still counts
       confirm_hits: 2             # matched passes before a new track is confirmed (and gets an id)
       appearance: true            # colours under each box: a lost track is not taken by other clothes
-      max_lost: 30                # passes a track survives unseen before it is dropped
+      max_lost: 15                # passes a track survives unseen before it is dropped
       line_hysteresis_px: 6.0     # dead band either side of a line: jitter in it never counts
       zone_exit_after_s: 2.0      # unseen this long: the person has left the zone
     adaptation:                   # site adaptation in the background (service.adaptation): the daemon

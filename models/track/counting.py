@@ -10,7 +10,10 @@ the second, that counts as inside. A track's side only changes once its centre i
 when the path from the last point where the track was settled on one side to the first settled
 point on the other side passes through the segment, taken ``end_margin`` of its length longer at
 each end (going round its end does not count). A track hidden while it crosses counts when it is
-seen again on the other side.
+seen again on the other side. A track that ends on the line, last seen in the dead band past it,
+counts once it has not been seen for ``vanish_after`` updates, and one first seen in the dead band
+counts from there when it settles on the other side (people leave and enter the view at doors, and
+are often boxed last or first a pixel or two past the line).
 
 **Zones.** ``Zone(id, polygon=[(x, y), ...])`` or ``Zone(id, circle=(cx, cy, r))``: the tracks whose
 centre is inside; each one's dwell time (seconds since it came in) and, when a track leaves or has
@@ -89,6 +92,23 @@ class LineCounter:
     pass just beyond the end of the line drawn on the floor (0.1 found 64 of 64 true crossings
     of four development clips with jittered true boxes, against 56 with 0).
     ``forget_after`` frames without seeing a track drop its side (a new track id starts unsettled).
+
+    Tracks that end or begin on the line (a door is where people leave and enter the view, and
+    where the detector loses them), which the dead band alone would never count:
+
+    * ``vanish_after``: a track last seen inside the dead band but past the line from its settled
+      side, and then not seen for this many updates, counts as having crossed (counted that many
+      updates late): someone walking out of a door is often last boxed a pixel or two past the line,
+      before the box's centre leaves the band. 0: off. Once only: the track's side is then the new
+      one, so if it comes back and walks away on the old side, that counts as a crossing back.
+      3 rather than 0 found 57 rather than 56 of 64 true crossings of the development clips with
+      the shipped detector, with no extra one, and the same 64/64 on jittered truth; 1 (any
+      missed frame) counted 12 extra crossings on jittered truth (a track missed for a frame on
+      the line and seen again).
+    * a track whose first points lie in the dead band on one side of the line and which then
+      settles on the other side counts as having crossed from its first point (someone who comes
+      in and is first boxed on the line): 56 rather than 55 of 64 on the development clips, no
+      extra crossing.
     """
 
     line: Line
@@ -96,13 +116,37 @@ class LineCounter:
     min_frames: int = 1
     end_margin: float = 0.1
     forget_after: int = 300
+    vanish_after: int = 3
     total_in: int = 0
     total_out: int = 0
     _side: dict[int, int] = field(default_factory=dict)  # track id -> +1 in / -1 out
     _anchor: dict[int, Point] = field(default_factory=dict)  # last settled centre
     _seen: dict[int, int] = field(default_factory=dict)
     _pending: dict[int, tuple[int, int, Point]] = field(default_factory=dict)  # side, updates, first point
+    _last: dict[int, tuple[Point, float]] = field(default_factory=dict)  # last centre, signed distance
+    _entry: dict[int, tuple[int, Point]] = field(default_factory=dict)  # unsettled: band side, first point
     _frame: int = -1
+
+    def _count(self, tid: int, side: int, frame: int, t: float, out: list[Crossing]) -> None:
+        direction: Literal["in", "out"] = "in" if side > 0 else "out"
+        if side > 0:
+            self.total_in += 1
+        else:
+            self.total_out += 1
+        out.append(Crossing(self.line.id, int(tid), direction, frame, t))
+
+    def _band_exit(self, tid: int, frame: int, t: float, out: list[Crossing]) -> None:
+        """Count ``tid``'s crossing if it was last seen in the dead band past the line from its side."""
+        side = self._side.get(tid)
+        last = self._last.get(tid)
+        if side is None or last is None:
+            return
+        point, d = last
+        past = d != 0 and (1 if d > 0 else -1) != side and abs(d) <= self.hysteresis
+        if past and self.line.crosses(self._anchor[tid], point, self.end_margin):
+            self._count(tid, -side, frame, t, out)
+            self._side[tid] = -side
+            self._anchor[tid] = point
 
     def update(self, ids: Array, xy: Array, time_s: float | None = None) -> list[Crossing]:
         """Feed one frame: ``[K]`` track ids and ``[K, 2]`` centres -> the crossings it completed."""
@@ -112,13 +156,26 @@ class LineCounter:
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         dist = self.line.signed_distance(xy)
         out: list[Crossing] = []
-        for tid, point, d in zip(np.asarray(ids).tolist(), xy.tolist(), dist.tolist(), strict=True):
+        id_list = [int(i) for i in np.asarray(ids).tolist()]
+        if self.vanish_after > 0:
+            present = set(id_list)
+            for tid in [k for k, f in self._seen.items() if frame - f == self.vanish_after]:
+                if tid not in present:
+                    self._band_exit(tid, frame, t, out)
+        for tid, point, d in zip(id_list, xy.tolist(), dist.tolist(), strict=True):
+            p = (float(point[0]), float(point[1]))
             self._seen[tid] = frame
+            self._last[tid] = (p, d)
             if abs(d) <= self.hysteresis:
+                if tid not in self._side and d != 0:
+                    self._entry.setdefault(tid, (1 if d > 0 else -1, p))
                 continue  # in the dead band: no decision
             side = 1 if d > 0 else -1
             before = self._side.get(tid)
-            p = (float(point[0]), float(point[1]))
+            if before is None:
+                entry = self._entry.pop(tid, None)
+                if entry is not None and entry[0] != side and self.line.crosses(entry[1], p, self.end_margin):
+                    self._count(tid, side, frame, t, out)
             if before is not None and side != before:
                 pending_side, seen, first = self._pending.get(tid, (side, 0, p))
                 if pending_side != side:
@@ -129,21 +186,14 @@ class LineCounter:
                     continue  # not settled on the new side yet
                 self._pending.pop(tid, None)
                 if self.line.crosses(self._anchor[tid], first, self.end_margin):
-                    direction: Literal["in", "out"] = "in" if side > 0 else "out"
-                    if side > 0:
-                        self.total_in += 1
-                    else:
-                        self.total_out += 1
-                    out.append(Crossing(self.line.id, int(tid), direction, frame, t))
+                    self._count(tid, side, frame, t, out)
             else:
                 self._pending.pop(tid, None)
             self._side[tid] = side
             self._anchor[tid] = p
         for tid in [k for k, f in self._seen.items() if frame - f > self.forget_after]:
-            self._seen.pop(tid)
-            self._side.pop(tid, None)
-            self._anchor.pop(tid, None)
-            self._pending.pop(tid, None)
+            for table in (self._side, self._anchor, self._seen, self._pending, self._last, self._entry):
+                table.pop(tid, None)
         return out
 
 

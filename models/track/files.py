@@ -155,17 +155,19 @@ def crossing_report(
     hysteresis: float | None = None,
     min_frames: int = 1,
     end_margin: float | None = None,
+    **counter_options: Any,
 ) -> CrossingReport:
     """Door in/out of the tracks ``dt`` (per frame, in the clip's frame order) against ``doc``'s true
     crossings; ``window`` frames of slack between a true crossing and the tracked one;
     ``end_margin`` (a share of each line's length) defaults to ``LineCounter``'s.
-    ``hysteresis`` (pixels) defaults to ``default_hysteresis`` of the clip's image width."""
+    ``hysteresis`` (pixels) defaults to ``default_hysteresis`` of the clip's image width;
+    ``counter_options``: other ``LineCounter`` settings (``vanish_after``, ``forget_after``)."""
     if hysteresis is None:
         images = doc.get("images") or [{}]
         hysteresis = default_hysteresis(int(images[0].get("width") or 608))
     report = []
     for line in lines_of(doc):
-        counter = LineCounter(line, hysteresis=hysteresis, min_frames=min_frames)
+        counter = LineCounter(line, hysteresis=hysteresis, min_frames=min_frames, **counter_options)
         if end_margin is not None:
             counter.end_margin = end_margin
         tracked: list[tuple[int, str]] = []

@@ -48,7 +48,12 @@ class TrackerConfig:
         low_score: detections below this are ignored; between the two they may only extend tracks.
         birth_score: the least score of a detection that starts a new track.
         confirm_hits: consecutive matched frames before a track is confirmed and gets an id.
-        max_lost: frames a confirmed track survives without a match (then it is dropped).
+        max_lost: frames a confirmed track survives without a match (then it is dropped). 15
+            rather than 30 raised the four development clips' mean IDF1 with the shipped detector
+            (``sarm-nanodet`` v3) from 0.615 to 0.643 and MOTA from 0.493 to 0.512, no clip lower
+            (8001 0.686 -> 0.764: a track lost for 15-30 frames was taken up by another person or
+            a false box), jittered truth unchanged (0.986); 5 / 10 / 20: IDF1 0.634 / 0.637 /
+            0.642, MOTA 0.491 / 0.488 / 0.511.
         rim_max_lost: the same for a track lost beyond ``rim_radius`` (a share of the image radius):
             people leave the view, and rooms through their doors, at the rim of a ceiling fisheye
             image, so a track lost there is soon dropped rather than handed to the next person
@@ -69,7 +74,12 @@ class TrackerConfig:
             box's size ``sqrt(w * h)`` and three predicted-position standard deviations, pixels.
         low_max_cost: ``max_cost`` of the low-score stage (stricter: such boxes are less certain).
         size_smoothing: weight of the new detection in the exponential average of ``w`` and ``h``.
-        first_frame_confirms: boxes of the very first frame are confirmed at once (no warm-up).
+        first_frame_confirms: boxes of the very first frame scoring at least ``confirm_score`` are
+            confirmed at once (no warm-up); the others earn their ids as later boxes do. With the
+            detector settings (``tracker_thresholds``) rather than every first-frame box from
+            ``birth_score``: the four development clips' mean MOTA with the shipped detector 0.395
+            -> 0.493, IDF1 0.595 -> 0.615 (persistent false boxes of the first frame no longer
+            confirmed; 600-frame false tracks on 8003 and 8004), jittered truth unchanged.
         tentative_score: the least score of a box that may extend a tentative track (``None``:
             ``high_score``); below ``birth_score`` it lets a person who scores low keep a track
             while it earns its id.
@@ -104,7 +114,7 @@ class TrackerConfig:
     low_score: float = 0.1
     birth_score: float = 0.6
     confirm_hits: int = 2
-    max_lost: int = 30
+    max_lost: int = 15
     rim_max_lost: int = 5
     exit_max_lost: int | None = 1
     exit_speed: float = 1.0 / 300.0
@@ -262,15 +272,20 @@ class Tracker:
 
     def _appearance(self, cost: Array, track_idx: Array, desc: Array, gated: Array) -> None:
         """Add the colour term to ``cost`` in place for the tracks that have a descriptor, and the
-        gates for the detections where ``gated`` (``[D]`` bool)."""
+        gates for the detections where ``gated`` (``[D]`` bool). Only the rows it can change are
+        computed: with no colour weight and no gate for all tracks, those of tracks missed last frame."""
         cfg = self.config
-        feats = [(k, self.tracks[i].feature, self.tracks[i].lost > 0) for k, i in enumerate(track_idx)]
-        known = [(k, f, lost) for k, f, lost in feats if f is not None]
-        if not known:
+        every = cfg.appearance_weight > 0.0 or np.isfinite(cfg.appearance_gate)
+        rows, feats, lost = [], [], []
+        for k, i in enumerate(track_idx.tolist()):
+            track = self.tracks[i]
+            if track.feature is not None and (every or track.lost > 0):
+                rows.append(k)
+                feats.append(track.feature)
+                lost.append(track.lost > 0)
+        if not rows:
             return
-        rows = [k for k, _, _ in known]
-        dist = colour_distance(np.stack([f for _, f, _ in known]), desc)
-        lost = np.array([lost for _, _, lost in known])
+        dist = colour_distance(np.stack(feats), desc)
         gate = np.where(lost, min(cfg.appearance_gate, cfg.appearance_lost_gate), cfg.appearance_gate)
         sub = cost[rows] + cfg.appearance_weight * dist
         sub[(dist > gate[:, None]) & gated[None, :]] = _INFEASIBLE
@@ -313,13 +328,6 @@ class Tracker:
         if cfg.exit_max_lost is not None and outward >= cfg.exit_speed * m.radius:
             return cfg.exit_max_lost
         return cfg.rim_max_lost
-
-    @staticmethod
-    def _observe(track: Track, xy: Array, score: float) -> None:
-        """Note a matched box's centre ``xy`` (pixels) and ``score`` in ``track``'s running figures."""
-        track.score_sum = (track.score_sum or 0.0) + score
-        ox, oy = track.origin or (float(xy[0]), float(xy[1]))
-        track.travel = max(track.travel, float(np.hypot(xy[0] - ox, xy[1] - oy)))
 
     def _confirms(self, track: Track) -> bool:
         """Whether a tentative ``track`` has earned an id: ``confirm_hits`` matches, and a mean score
@@ -393,40 +401,52 @@ class Tracker:
         # stage 1: confident boxes against confirmed tracks
         pairs = self._assign(self._cost(confirmed, pred, boxes, high, std, desc, mixed), cfg.max_cost)
         matches += [(int(confirmed[r]), int(high[c])) for r, c in pairs]
-        matched_t = {t for t, _ in matches}
-        matched_d = {d for _, d in matches}
+        taken = np.zeros(len(self.tracks), dtype=bool)  # tracks matched so far
+        used = np.zeros(n, dtype=bool)  # detections matched so far
+        for t, d in matches:
+            taken[t], used[d] = True, True
         # stage 2: low-score boxes against confirmed tracks left over that were seen last frame
-        rest = np.array(
-            [i for i in confirmed if i not in matched_t and self.tracks[i].lost == 0], dtype=np.int64
-        )
+        rest = confirmed[~taken[confirmed]] if len(confirmed) else confirmed
+        rest = np.array([i for i in rest.tolist() if self.tracks[i].lost == 0], dtype=np.int64)
         pairs = self._assign(self._cost(rest, pred, boxes, low, std, desc, mixed), cfg.low_max_cost)
-        matches += [(int(rest[r]), int(low[c])) for r, c in pairs]
-        matched_d = {d for _, d in matches}
+        stage2 = [(int(rest[r]), int(low[c])) for r, c in pairs]
+        matches += stage2
+        for t, d in stage2:
+            taken[t], used[d] = True, True
         # stage 3: boxes left over against tentative tracks
         t_score = cfg.high_score if cfg.tentative_score is None else cfg.tentative_score
-        cand = np.array([d for d in range(n) if d not in matched_d and scores[d] >= t_score], dtype=np.int64)
+        cand = np.flatnonzero(~used & (scores >= t_score))
         pairs = self._assign(self._cost(tentative, pred, boxes, cand, std, desc, mixed), cfg.max_cost)
-        matches += [(int(tentative[r]), int(cand[c])) for r, c in pairs]
-        matched_t = {t for t, _ in matches}
-        matched_d = {d for _, d in matches}
+        stage3 = [(int(tentative[r]), int(cand[c])) for r, c in pairs]
+        matches += stage3
+        for t, d in stage3:
+            taken[t], used[d] = True, True
 
-        # update matched tracks
+        # update matched tracks (the arithmetic for all of them at once)
         if matches:
             ti = np.array([t for t, _ in matches])
             di = np.array([d for _, d in matches])
             mean, cov = cfg.motion.update(self._mean[ti], self._cov[ti], boxes[di, :2])
             self._mean[ti], self._cov[ti] = mean, cov
             a = cfg.size_smoothing
-            for k, (t, d) in enumerate(matches):
-                track = self.tracks[t]
-                box = boxes[d].copy()
-                box[:2] = mean[k, :2]
-                box[2:4] = a * boxes[d, 2:4] + (1 - a) * track.box[2:4]
-                track.box, track.score = box, float(scores[d])
+            matched = [self.tracks[t] for t in ti.tolist()]
+            new_boxes = boxes[di].copy()
+            new_boxes[:, :2] = mean[:, :2]
+            new_boxes[:, 2:4] = a * boxes[di, 2:4] + (1 - a) * np.stack([t.box for t in matched])[:, 2:4]
+            origins = np.array([t.origin for t in matched], dtype=np.float64)
+            dist = np.hypot(boxes[di, 0] - origins[:, 0], boxes[di, 1] - origins[:, 1]).tolist()
+            new_scores = scores[di].tolist()
+            update_colours = (
+                None if desc is None else (np.ones(len(di), bool) if mixed is None else ~mixed[di])
+            )
+            for k, track in enumerate(matched):
+                d = int(di[k])
+                track.box, track.score = new_boxes[k].copy(), new_scores[k]
                 track.hits += 1
                 track.lost = 0
-                self._observe(track, boxes[d, :2], float(scores[d]))
-                if desc is not None and (mixed is None or not mixed[d]):
+                track.score_sum = (track.score_sum or 0.0) + new_scores[k]
+                track.travel = max(track.travel, dist[k])
+                if desc is not None and update_colours is not None and update_colours[k]:
                     f = desc[d]
                     track.feature = (
                         f.copy()
@@ -443,7 +463,7 @@ class Tracker:
         keep: list[int] = []
         for i, track in enumerate(self.tracks):
             track.age += 1
-            if i not in matched_t:
+            if not taken[i]:
                 track.lost += 1
                 track.box = pred[i].copy()
                 if not track.confirmed or track.lost > self._max_lost(track.box, self._mean[i, 2:]):
@@ -453,18 +473,18 @@ class Tracker:
         self._mean, self._cov = self._mean[keep], self._cov[keep]
 
         # births
-        born = np.array(
-            [d for d in range(n) if d not in matched_d and scores[d] >= cfg.birth_score], dtype=np.int64
-        )
+        born = np.flatnonzero(~used & (scores >= cfg.birth_score))
         if len(born):
             mean, cov = cfg.motion.initiate(boxes[born, :2])
             self._mean = np.concatenate([self._mean, mean])
             self._cov = np.concatenate([self._cov, cov])
-            for d in born:
+            for d in born.tolist():
                 track = Track(0, boxes[d].copy(), float(scores[d]))
                 if desc is not None:
                     track.feature = desc[d].copy()
-                if cfg.confirm_hits <= 1 or (cfg.first_frame_confirms and self.frame == 0):
+                if cfg.confirm_hits <= 1 or (
+                    cfg.first_frame_confirms and self.frame == 0 and scores[d] >= cfg.confirm_score
+                ):
                     track.confirmed = True
                     track.track_id = self._next_id
                     self._next_id += 1

@@ -150,7 +150,7 @@ class TrackingConfig(Section):
         "missed for a frame is not taken up again by a box of other colours.",
     )
     max_lost: int = Field(
-        30, ge=0, le=600, description="Frames a track survives unseen before it is dropped."
+        15, ge=0, le=600, description="Frames a track survives unseen before it is dropped."
     )
     line_hysteresis_px: float = Field(
         6.0,

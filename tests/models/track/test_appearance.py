@@ -173,3 +173,20 @@ def test_boxes_overlapping_another_are_not_gated_with_appearance_overlap() -> No
 
     assert ids_of_the_return(1.0) == 0  # gated: a new (tentative) track
     assert ids_of_the_return(0.1) == 1
+
+
+def test_a_frame_view_and_unequal_slices_give_the_same_colours() -> None:
+    # the daemon may pass a view of a larger buffer (not contiguous): the same descriptors as a copy
+    boxes = np.array([_box(300, 400), _box(700, 600), _box(1010, 512)])  # the last one partly outside
+    image = _paint(boxes.tolist(), [(RED, BLUE), (GREEN, YELLOW), (BLUE, GREEN)])
+    wide = np.zeros((SIZE, SIZE + 64, 3), np.uint8)
+    wide[:, :SIZE] = image
+    view = wide[:, :SIZE]
+    assert not view.flags.c_contiguous
+    assert np.array_equal(box_colours(view, boxes), box_colours(image, boxes))
+    # slices of unequal length (12 points along h in 5 slices): inner ones the inner colour, outer
+    # ones the outer colour, in order, as with equal slices
+    d = box_colours(image, boxes[:1], bands=5).reshape(5, 3)
+    two = box_colours(image, boxes[:1]).reshape(2, 3)
+    assert np.allclose(d[0], two[0], atol=0.02) and np.allclose(d[4], two[1], atol=0.02)
+    assert colour_distance(d[:1], d[4:])[0, 0] > 0.05

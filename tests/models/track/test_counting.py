@@ -147,3 +147,57 @@ def test_crossing_report_uses_the_end_margin() -> None:
     report = crossing_report(doc, dt)
     assert (report.found, report.extra) == (1, 0)
     assert crossing_report(doc, dt, end_margin=0.0).found == 0
+
+
+def _gone(counter: LineCounter, frames: int) -> list[str]:
+    """``frames`` updates with no track in view."""
+    out: list[str] = []
+    for _ in range(frames):
+        out += [c.direction for c in counter.update(np.zeros(0, dtype=np.int64), np.zeros((0, 2)))]
+    return out
+
+
+def test_a_track_last_seen_just_past_the_line_counts_once_it_is_gone() -> None:
+    # someone walks out of a door and is last boxed 2 px past the line, inside the 5 px dead band
+    counter = LineCounter(DOOR, hysteresis=5.0)  # vanish_after 3
+    assert _walk(counter, [240, 225, 210, 203, 198]) == []
+    assert _gone(counter, 2) == []  # missed for two updates: may still come back
+    crossings = counter.update(np.zeros(0, dtype=np.int64), np.zeros((0, 2)))
+    assert [(c.track_id, c.direction, c.frame) for c in crossings] == [(1, "out", 7)]
+    assert _gone(counter, 10) == [] and (counter.total_in, counter.total_out) == (0, 1)
+    # off: the same walk never counts
+    off = LineCounter(DOOR, hysteresis=5.0, vanish_after=0)
+    assert _walk(off, [240, 225, 210, 203, 198]) == [] and _gone(off, 10) == []
+
+
+def test_a_track_that_stops_on_its_own_side_of_the_line_or_comes_back_does_not_count() -> None:
+    # last seen in the dead band but on the side it came from: no crossing
+    counter = LineCounter(DOOR, hysteresis=5.0)
+    assert _walk(counter, [240, 220, 203]) == [] and _gone(counter, 10) == []
+    # just past the line, missed for two updates, then seen again walking back in: no crossing
+    counter = LineCounter(DOOR, hysteresis=5.0)
+    assert _walk(counter, [240, 220, 198]) == [] and _gone(counter, 2) == []
+    assert _walk(counter, [215, 240]) == [] and _gone(counter, 10) == []
+    assert (counter.total_in, counter.total_out) == (0, 0)
+
+
+def test_a_track_counted_when_gone_that_comes_back_in_counts_in_again() -> None:
+    counter = LineCounter(DOOR, hysteresis=5.0)
+    assert _walk(counter, [240, 220, 198]) == [] and _gone(counter, 3) == ["out"]
+    assert _walk(counter, [199, 215, 240]) == ["in"]  # the same id walks back in: a new crossing
+    assert (counter.total_in, counter.total_out) == (1, 1)
+
+
+def test_a_track_first_seen_on_the_line_counts_when_it_settles_on_the_other_side() -> None:
+    # someone comes in through a door and is first boxed 3 px outside the line, in the dead band
+    counter = LineCounter(DOOR, hysteresis=5.0)
+    assert _walk(counter, [197, 201, 206, 220]) == ["in"]
+    # first seen in the band on the in side, then walks in: it never was outside, no crossing
+    counter = LineCounter(DOOR, hysteresis=5.0)
+    assert _walk(counter, [203, 210, 230]) == []
+    # first seen in the band outside, then walks away outside: no crossing
+    counter = LineCounter(DOOR, hysteresis=5.0)
+    assert _walk(counter, [197, 190, 170]) == []
+    # first seen in the band outside but beyond the end of the line (margin included): no crossing
+    counter = LineCounter(DOOR, hysteresis=5.0)
+    assert _walk(counter, [197, 206, 220], x=340.0) == []

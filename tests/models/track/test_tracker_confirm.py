@@ -133,3 +133,15 @@ def test_a_still_person_missed_at_the_rim_keeps_the_id() -> None:
     for _ in range(3):
         assert [t.track_id for t in tracker.update(np.zeros((0, 5)), np.zeros(0)).lost] == [1]
     assert tracker.update(np.array([_box(101, 304)]), np.array([0.7])).track_ids.tolist() == [1]
+
+
+def test_first_frame_boxes_are_confirmed_at_once_only_from_the_confirm_score() -> None:
+    # at start-up a person (0.6) is there and so are clothes on a chair (0.35): the person's box
+    # gets its id at once, the chair's waits for the mean score or travel, which it never reaches
+    tracker = _tracker()
+    boxes = np.array([_box(300, 420), _box(420, 200)])
+    ids = [tracker.update(boxes, np.array([0.6, 0.35])).track_ids.tolist() for _ in range(20)]
+    assert ids[0] == [1, 0] and all(i == [1, 0] for i in ids)
+    # the motion-only defaults (confirm score 0) confirm every first-frame box, as before
+    plain = Tracker(TrackerConfig.for_image(SIZE, SIZE))
+    assert plain.update(boxes, np.array([0.7, 0.65])).track_ids.tolist() == [1, 2]
