@@ -2,10 +2,12 @@
 
 The frames are read from ``../shared/data/real`` (``--real DIR``); they are never copied into the
 project. Labels: ``ytb_000001.json`` there (crowded hall, 89 people) and the hand labels in
-``models/teacher/eval/`` (a meeting room, 12 people; an office, 8 people). For each detector
-(``--detector teacher sarm``) it prints AP50, AP (0.50:0.95), the count error per frame at the
-detector's counting threshold and the median seconds per frame (``--repeat`` runs), for the sparse
-frames and the crowded one. ``--sweep`` also tries the teacher's parameters one at a time.
+``models/teacher/eval/`` (a meeting room, 12 people; three frames of an office, 8, 8 and 7 people).
+For each detector (``--detector teacher sarm``) it prints AP50, AP (0.50:0.95), the count error per
+frame at the detector's counting threshold and the median seconds per frame (``--repeat`` runs), for
+each group of frames: ``sparse`` (the meeting room and office frame 10), ``crowded`` (the hall) and
+``office`` (office frames 6, 10 and 14, the camera ``occupancy adapt`` is measured on: its
+adaptation runs leave frames 6-14 out). ``--sweep`` also tries the teacher's parameters one at a time.
 ``--dark`` darkens every frame in a fixed, seeded way first (``darken``), to check low-light
 robustness on real frames.
 """
@@ -35,23 +37,29 @@ HERE = Path(__file__).resolve().parent
 DEFAULT_REAL = HERE.parents[1].parent / "shared" / "data" / "real"
 
 
+GROUPS = ("sparse", "crowded", "office")
+"""The groups of frames ``measure`` reports, in order."""
+
+
 @dataclass(frozen=True)
 class RealFrame:
-    """A labelled real frame: ``image`` path, ``labels`` path, ``kind`` ``sparse`` or ``crowded``."""
+    """A labelled real frame: ``image`` path, ``labels`` path and the ``groups`` it is scored in
+    (of ``GROUPS``)."""
 
     image: Path
     labels: Path
-    kind: str
+    groups: tuple[str, ...]
 
 
 def real_frames(real: Path = DEFAULT_REAL) -> list[RealFrame]:
     """The labelled real frames present under ``real`` (none when the folder is absent)."""
+    office = real / "unlabelled" / "office"
     candidates = [
-        RealFrame(real / "Lunch2_000001.jpg", HERE / "eval" / "lunch2-first-frame.json", "sparse"),
-        RealFrame(
-            real / "unlabelled" / "office" / "frame_10.jpg", HERE / "eval" / "office-frame-10.json", "sparse"
-        ),
-        RealFrame(real / "ytb_000001.jpg", real / "ytb_000001.json", "crowded"),
+        RealFrame(real / "Lunch2_000001.jpg", HERE / "eval" / "lunch2-first-frame.json", ("sparse",)),
+        RealFrame(office / "frame_10.jpg", HERE / "eval" / "office-frame-10.json", ("sparse", "office")),
+        RealFrame(office / "frame_6.jpg", HERE / "eval" / "office-frame-6.json", ("office",)),
+        RealFrame(office / "frame_14.jpg", HERE / "eval" / "office-frame-14.json", ("office",)),
+        RealFrame(real / "ytb_000001.jpg", real / "ytb_000001.json", ("crowded",)),
     ]
     return [f for f in candidates if f.image.is_file() and f.labels.is_file()]
 
@@ -73,15 +81,15 @@ def measure(
     repeat: int = 1,
     dark: bool = False,
 ) -> dict[str, dict[str, float]]:
-    """Per kind (``sparse``, ``crowded``): ``ap50``, ``ap``, ``count_mae`` at ``conf``, ``seconds``.
+    """Per group of ``GROUPS`` with frames: ``ap50``, ``ap``, ``count_mae`` at ``conf``, ``seconds``.
 
     ``detect`` should return boxes down to a low score floor (``AP_FLOOR``) for AP; counts take
     the boxes at or over ``conf``, the detector's own counting threshold. (ONMS is greedy by score,
     so the boxes over ``conf`` are the same whether or not lower ones were there.)
     """
     out: dict[str, dict[str, float]] = {}
-    for kind in ("sparse", "crowded"):
-        group = [f for f in frames if f.kind == kind]
+    for kind in GROUPS:
+        group = [f for f in frames if kind in f.groups]
         if not group:
             continue
         records: list[DetectionRecord] = []

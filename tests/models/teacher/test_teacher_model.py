@@ -131,3 +131,5 @@ def test_teacher_on_the_real_frames(teacher: FisheyeTeacher, real_dir: Path) -> 
     assert result["crowded"]["ap50"] >= 0.62
     assert result["sparse"]["ap50"] >= 0.85
     assert result["sparse"]["count_mae"] <= 1.0
+    assert result["office"]["frames"] == 3  # the office camera's three hand-labelled frames
+    assert result["office"]["ap50"] >= 0.82
