@@ -105,7 +105,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         help="time budget of the whole run (resumes included): the lr schedule anneals by then, "
-        "and the run stops (after validating and saving) when it is spent",
+        "and the run stops (after validating and saving) when it is spent; a run with no "
+        "weights yet trains at least one batch",
     )
     parser.add_argument("--cache-mb", type=int, default=2048, help="memory for decoded training frames")
     parser.add_argument("--log-every", type=int, default=10, help="steps per row of steps.csv")

@@ -276,7 +276,9 @@ def train(
     model.train()
     epochs_done = start_epoch
     for epoch in range(start_epoch, cfg.epochs):
-        if deadline is not None and time.monotonic() >= deadline:
+        # a run with no weights yet trains at least one batch and validates it, however little of the
+        # budget the set-up left (a loaded machine must not turn a short budget into no weights)
+        if deadline is not None and time.monotonic() >= deadline and best["epoch"] >= 0:
             break
         loader = make_loader(
             train_set, cfg.batch, shuffle=True, seed=cfg.seed, epoch=epoch, workers=cfg.workers

@@ -117,6 +117,31 @@ def test_resume_continues_exactly_like_an_uninterrupted_run(
         torch.testing.assert_close(a[name], b[name], rtol=1e-4, atol=1e-5)
 
 
+def test_a_budget_spent_before_training_starts_still_gives_weights(
+    drawn_dataset: Path, tmp_path: Path
+) -> None:
+    """A budget the set-up alone used up (a loaded machine) ends after one truncated, validated epoch."""
+    out = tmp_path / "short"
+    cfg = TrainConfig(
+        data=[str(drawn_dataset)],
+        val=str(drawn_dataset),
+        out=str(out),
+        variant="sarm-tiny",
+        input_size=128,
+        batch=4,
+        epochs=5,
+        warmup_steps=2,
+        pretrained=False,
+        seed=3,
+        max_minutes=1e-9,
+    )
+    result = train(cfg, progress=False)
+    epochs = rows(out / "metrics.csv")
+    assert [(r["epoch"], r["truncated"]) for r in epochs] == [("1", "1")]
+    assert int(epochs[0]["step"]) == 1  # one batch, then the budget stops it
+    assert load_weights(result.weights)[1].variant == "sarm-tiny"
+
+
 def test_init_fine_tunes_from_weights_with_the_frozen_blocks_fixed(
     tiny_run: Path, drawn_dataset: Path, tmp_path: Path
 ) -> None:
