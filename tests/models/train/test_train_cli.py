@@ -51,6 +51,20 @@ def train_argv(dataset: Path, out: Path, *extra: str) -> list[str]:
     ]
 
 
+def tiny_config(dataset: Path, out: Path, **overrides: object) -> TrainConfig:
+    """The tiny recipe of ``TINY`` as a ``TrainConfig`` on ``dataset`` (also the validation set)."""
+    fields: dict[str, object] = {
+        "variant": "sarm-tiny",
+        "input_size": 128,
+        "batch": 4,
+        "warmup_steps": 2,
+        "pretrained": False,
+        "seed": 3,
+        **overrides,
+    }
+    return TrainConfig(data=[str(dataset)], val=str(dataset), out=str(out), **fields)  # type: ignore[arg-type]
+
+
 @pytest.fixture(scope="module")
 def tiny_run(drawn_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("run") / "full"
@@ -91,18 +105,7 @@ def test_resume_continues_exactly_like_an_uninterrupted_run(
     tiny_run: Path, drawn_dataset: Path, tmp_path: Path
 ) -> None:
     out = tmp_path / "interrupted"
-    cfg = TrainConfig(
-        data=[str(drawn_dataset)],
-        val=str(drawn_dataset),
-        out=str(out),
-        variant="sarm-tiny",
-        input_size=128,
-        batch=4,
-        epochs=2,
-        warmup_steps=2,
-        pretrained=False,
-        seed=3,
-    )
+    cfg = tiny_config(drawn_dataset, out, epochs=2)
     train(cfg, progress=False, stop_after=1)
     assert [r["epoch"] for r in rows(out / "metrics.csv")] == ["1"]
     code = main(train_argv(drawn_dataset, out, "--resume", str(out / "last.pt")))
@@ -122,19 +125,7 @@ def test_a_budget_spent_before_training_starts_still_gives_weights(
 ) -> None:
     """A budget the set-up alone used up (a loaded machine) ends after one truncated, validated epoch."""
     out = tmp_path / "short"
-    cfg = TrainConfig(
-        data=[str(drawn_dataset)],
-        val=str(drawn_dataset),
-        out=str(out),
-        variant="sarm-tiny",
-        input_size=128,
-        batch=4,
-        epochs=5,
-        warmup_steps=2,
-        pretrained=False,
-        seed=3,
-        max_minutes=1e-9,
-    )
+    cfg = tiny_config(drawn_dataset, out, epochs=5, max_minutes=1e-9)
     result = train(cfg, progress=False)
     epochs = rows(out / "metrics.csv")
     assert [(r["epoch"], r["truncated"]) for r in epochs] == [("1", "1")]
