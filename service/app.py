@@ -207,9 +207,7 @@ class Daemon:
         files = {c.id: c.weights for c in self.cameras if c.weights is not None}
         files.update({camera_id: adapter.init for camera_id, adapter in self.adapters.items()})
         if self._detector is None and self.config.model.detector == "sarm":
-            from models.detector import DEFAULT_WEIGHTS
-
-            files[""] = self.config.model.weights or DEFAULT_WEIGHTS
+            files[""] = self._model_weights()
         if not files:
             return
 
@@ -227,14 +225,18 @@ class Daemon:
         if self.weights_watcher is not None:
             self.weights_watcher.reload()
 
-    def _site_adapters(self) -> dict[str, SiteAdapter]:
-        """A ``SiteAdapter`` for each camera with ``adaptation.enabled``, in ``{data_dir}/adaptation/{id}``."""
+    def _model_weights(self) -> Path:
+        """The SARM weights file of the ``model`` section (``model.weights``, else the bundled one)."""
         from models.detector import DEFAULT_WEIGHTS
 
+        return self.config.model.weights or DEFAULT_WEIGHTS
+
+    def _site_adapters(self) -> dict[str, SiteAdapter]:
+        """A ``SiteAdapter`` for each camera with ``adaptation.enabled``, in ``{data_dir}/adaptation/{id}``."""
         adapters = {}
         for c in self.cameras:
             if c.adaptation.enabled:
-                init = c.weights or self.config.model.weights or DEFAULT_WEIGHTS
+                init = c.weights or self._model_weights()
                 folder = self.config.data_dir / "adaptation" / c.id
                 adapters[c.id] = SiteAdapter(c.id, c.adaptation, folder, init)
         return adapters

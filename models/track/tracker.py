@@ -436,9 +436,8 @@ class Tracker:
             origins = np.array([t.origin for t in matched], dtype=np.float64)
             dist = np.hypot(boxes[di, 0] - origins[:, 0], boxes[di, 1] - origins[:, 1]).tolist()
             new_scores = scores[di].tolist()
-            update_colours = (
-                None if desc is None else (np.ones(len(di), bool) if mixed is None else ~mixed[di])
-            )
+            # the boxes whose colours go into their tracks' averages: not those overlapping another box
+            refresh = np.ones(len(di), bool) if mixed is None else ~mixed[di]
             for k, track in enumerate(matched):
                 d = int(di[k])
                 track.box, track.score = new_boxes[k].copy(), new_scores[k]
@@ -446,7 +445,7 @@ class Tracker:
                 track.lost = 0
                 track.score_sum = (track.score_sum or 0.0) + new_scores[k]
                 track.travel = max(track.travel, dist[k])
-                if desc is not None and update_colours is not None and update_colours[k]:
+                if desc is not None and refresh[k]:
                     f = desc[d]
                     track.feature = (
                         f.copy()

@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from models.errors import WeightsError
-from models.weights import load_weights
+from models.weights import WeightsMeta, load_weights
 from service.adaptation.collector import FrameCollector
 from service.config.model import AdaptationConfig
 from service.hub import CameraHub
@@ -67,22 +67,25 @@ def adapt_command(frames: Path, init: Path, out: Path, work: Path, cfg: Adaptati
     ]  # fmt: skip
 
 
-def adapted_from(weights: Path) -> str | None:
-    """The checksum of the weights ``weights`` was adapted from (None: not an adapted file, or unreadable)."""
+def _metadata(weights: Path) -> WeightsMeta | None:
+    """A weights file's metadata (None when it does not load)."""
     try:
-        _, meta = load_weights(weights)
+        return load_weights(weights)[1]
     except (WeightsError, OSError):
         return None
-    record = meta.recipe.get("adapt") if isinstance(meta.recipe, dict) else None
+
+
+def adapted_from(weights: Path) -> str | None:
+    """The checksum of the weights ``weights`` was adapted from (None: not an adapted file, or unreadable)."""
+    meta = _metadata(weights)
+    record = meta.recipe.get("adapt") if meta is not None and isinstance(meta.recipe, dict) else None
     return str(record["init_sha256"]) if isinstance(record, dict) and "init_sha256" in record else None
 
 
 def weights_checksum(weights: Path) -> str | None:
     """``meta.sha256`` of a weights file (None when it does not load)."""
-    try:
-        return load_weights(weights)[1].sha256
-    except (WeightsError, OSError):
-        return None
+    meta = _metadata(weights)
+    return meta.sha256 if meta is not None else None
 
 
 class SiteAdapter:
@@ -257,9 +260,8 @@ class SiteAdapter:
                 self._process = subprocess.Popen(
                     argv, stdout=subprocess.PIPE, stderr=logfile, stdin=subprocess.DEVNULL, env=env
                 )
-                with contextlib.suppress(
-                    OSError
-                ):  # the child started single-threaded: its threads inherit this
+                # the child starts single-threaded, so the threads it makes inherit its niceness
+                with contextlib.suppress(OSError):
                     os.setpriority(os.PRIO_PROCESS, self._process.pid, self.cfg.nice)
                 stdout, _ = self._process.communicate()
                 code = self._process.returncode
