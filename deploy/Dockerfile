@@ -17,16 +17,18 @@ RUN apt-get update \
        python3-gi gir1.2-gst-rtsp-server-1.0 gstreamer1.0-plugins-base gstreamer1.0-plugins-good \
     && rm -rf /var/lib/apt/lists/*
 
-# The CPU build of PyTorch first (its own index), so that installing the project finds it satisfied.
-RUN pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
-
 WORKDIR /opt/occupancy
+# The tested releases (requirements/lock.txt, pip constraints): its torch== line is the one place for
+# torch's version. The CPU build of PyTorch first (its own index), so that installing the project
+# finds it satisfied.
+COPY requirements/lock.txt ./requirements/lock.txt
+RUN pip install "$(grep -m1 '^torch==' requirements/lock.txt)" --index-url https://download.pytorch.org/whl/cpu
 COPY pyproject.toml README.md ./
 COPY models ./models
 COPY service ./service
 COPY clients ./clients
 # The bundled weights (models/weights) and the web client (clients/web) are package data.
-RUN pip install . && rm -rf build ./*.egg-info
+RUN pip install -c requirements/lock.txt . && rm -rf build ./*.egg-info
 
 RUN groupadd --system --gid 10001 occupancy \
     && useradd --system --uid 10001 --gid occupancy --home-dir /var/lib/occupancy --shell /usr/sbin/nologin occupancy \

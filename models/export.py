@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import importlib.util
 import io
 import json
 import os
@@ -27,6 +28,14 @@ from models.weights import WeightsMeta
 META_KEY = "fisheye_occupancy_meta"
 OUTPUT_NAMES = ("p1", "p2", "p3")
 FORMATS = ("onnx", "torchscript")
+
+
+def _need_onnx() -> None:
+    """``WeightsError`` naming the extra to install when the ``onnx`` package is missing."""
+    if importlib.util.find_spec("onnx") is None:
+        raise WeightsError(
+            "ONNX export and .onnx weights need the onnx package: pip install 'fisheye-occupancy[onnx]'"
+        )
 
 
 class _TupleOutputs(nn.Module):
@@ -48,6 +57,7 @@ def export_onnx_bytes(
     """The ONNX model (bytes) of ``model`` at a ``input_size`` square input, batch dynamic."""
     if input_size % 32:
         raise ValueError(f"input_size must be a multiple of 32, got {input_size}")
+    _need_onnx()  # torch's exporter needs it too
     example = torch.zeros(1, 3, input_size, input_size)
     buffer = io.BytesIO()
     axes = {name: {0: "batch"} for name in ("images", *OUTPUT_NAMES)}
@@ -108,6 +118,7 @@ def export_model(
 
 def read_onnx_meta(path: str | Path) -> WeightsMeta:
     """The ``WeightsMeta`` embedded in an exported ONNX file (``WeightsError`` if none or unreadable)."""
+    _need_onnx()
     import onnx
 
     try:
@@ -128,6 +139,7 @@ def read_onnx_meta(path: str | Path) -> WeightsMeta:
 
 def onnx_input_size(path: str | Path) -> int:
     """The fixed square input size of an exported ONNX model."""
+    _need_onnx()
     import onnx
 
     proto = onnx.load(str(path), load_external_data=False)

@@ -1,9 +1,9 @@
 """The import rules, checked on the source tree.
 
-The layering rules of DESIGN.md are written once, as the import-linter contracts in pyproject.toml;
-this file runs them (``lint-imports``), and runs them again on a copy of the source with a forbidden
-import added, to show that they catch one. It also checks that no modules import each other in a cycle,
-which the contracts do not cover.
+The layering rules (docs/ARCHITECTURE.md, "The layers") are written once, as the import-linter
+contracts in pyproject.toml; this file runs them (``lint-imports``), and runs them again on a copy of
+the source with a forbidden import added, to show that they catch one. It also checks that no modules
+import each other in a cycle, which the contracts do not cover.
 """
 
 from __future__ import annotations

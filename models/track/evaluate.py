@@ -66,7 +66,12 @@ def mot_metrics(
     Returns:
         ``MotMetrics`` (motmetrics' ``mota``, ``idf1``, ``num_switches`` and the rest).
     """
-    import motmetrics as mm
+    try:
+        import motmetrics as mm
+    except ImportError:
+        from models.errors import UsageError
+
+        raise UsageError("MOT metrics need motmetrics: pip install 'fisheye-occupancy[train]'") from None
 
     if isinstance(gt, Mapping):
         keys = sorted(gt)

@@ -424,6 +424,14 @@ def measure_rates(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    try:
+        import m3u8  # noqa: F401 - the HLS clients read the playlists with it
+    except ImportError:
+        from service.errors import UsageError
+
+        raise UsageError(
+            "bench video-out: the HLS clients need m3u8: pip install 'fisheye-occupancy[test]'"
+        ) from None
     result: dict[str, Any] = {"delay": measure_delay(args)}
     if not args.skip_rates:
         with tempfile.TemporaryDirectory() as tmp:

@@ -87,11 +87,10 @@ def test_dockerfile_instructions_user_healthcheck_and_pins() -> None:
     assert health_cmd[:2] == ["python", "-c"] and "/api/v1/health" in health_cmd[2]
     assert "urllib.request" in health_cmd[2] and "curl" not in health
     runs = " ".join(a for w, a in steps if w == "RUN")
-    pinned = re.search(r"torch==(\S+) --index-url https://download.pytorch.org/whl/cpu", runs)
-    pyproject = (REPO / "pyproject.toml").read_text()
-    assert pinned and f'"torch=={pinned.group(1)}"' in pyproject, (
-        "the image's torch must be the project's pin"
+    assert f"{LOCK_TORCH} --index-url https://download.pytorch.org/whl/cpu" in runs, (
+        "the image's torch must be the lock's (the CPU build)"
     )
+    assert "pip install -c requirements/lock.txt ." in runs, "the image installs the locked releases"
     for word, args in steps:
         if word == "COPY":
             *sources, _dest = args.split()
@@ -101,6 +100,25 @@ def test_dockerfile_instructions_user_healthcheck_and_pins() -> None:
     assert entry == ["occupancy"]
     parse_cli(cmd)  # the command line the CLI accepts (exits 2 otherwise)
     assert "useradd" in runs and "--uid 10001" in runs
+
+
+LOCK_TORCH = "\"$(grep -m1 '^torch==' requirements/lock.txt)\""
+"""How the Dockerfile and the Makefile read torch's version: the lock's ``torch==`` line."""
+
+
+def test_one_place_for_the_torch_version() -> None:
+    """requirements/lock.txt names torch once; the Makefile reads it there; pyproject's range admits it."""
+    from packaging.specifiers import SpecifierSet
+
+    lock = (REPO / "requirements" / "lock.txt").read_text()
+    locked = re.findall(r"^torch==([0-9][^\s;+]*)$", lock, re.M)
+    assert len(locked) == 1, "requirements/lock.txt must have one torch== line (no local label)"
+    makefile = (REPO / "Makefile").read_text()
+    assert "TORCH_VERSION := $(shell sed -n 's/^torch==" in makefile and "torch==$(TORCH_VERSION)" in makefile
+    assert not re.search(r"torch==[0-9]", makefile + (DEPLOY / "Dockerfile").read_text())
+    pyproject = (REPO / "pyproject.toml").read_text()
+    spec = re.search(r'^\s*"torch([<>=!~][^"]*)"', pyproject, re.M)
+    assert spec and locked[0] in SpecifierSet(spec.group(1)), "pyproject's torch range must admit the lock's"
 
 
 def health_check_command(port: int) -> list[str]:
@@ -124,7 +142,7 @@ def test_the_images_command_runs_outside_a_container_and_passes_its_healthcheck(
         yaml.safe_dump(
             {
                 "cameras": [{"id": "lobby", "source": str(clip), "loop": True}],
-                "model": {"weights": str(weights), "detect_hz": 2, "threads": 1},
+                "model": {"detector": "sarm", "weights": str(weights), "detect_hz": 2, "threads": 1},
                 "zenoh": {"enabled": False},
             }
         )
