@@ -5,7 +5,8 @@
 row, so a file being copied in is not read half-written), loads a new detector from it on its own
 thread and hands it to ``swap``; the detection worker takes it between two passes. ``reload()``
 (SIGHUP) reloads them all at once. A file that does not load (corrupt, wrong variant) is logged and
-counted, and the running detector stays.
+counted, and the running detector stays; the daemon's ``load`` (``service.known_good``) also puts it in
+health until a file that loads returns.
 """
 
 from __future__ import annotations

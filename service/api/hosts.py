@@ -12,8 +12,12 @@ checked against ``http.allowed_origins`` and ``http.cors_origins``, or else must
 an allowed host on the server's own port; it is never compared with ``Host`` (which the attacker
 chooses too). Requests without ``Origin`` (not from a browser) pass.
 
-Refusals use the API's JSON error shape: 421 ``host_not_allowed``, 403 ``origin_not_allowed``; on a
-WebSocket handshake the same status and body when the server supports the ASGI denial response,
+A request with more than one ``Host`` header is refused before any of them is looked at (RFC 9112,
+section 3.2: 400), whatever the policy: servers and proxies that took different ones would disagree on
+which site it is for.
+
+Refusals use the API's JSON error shape: 400 ``bad_request``, 421 ``host_not_allowed``, 403
+``origin_not_allowed``; on a WebSocket handshake the same status and body when the server supports the ASGI denial response,
 otherwise a plain 403.
 """
 
@@ -162,6 +166,11 @@ class HostGuardMiddleware:
             await self.app(scope, receive, send)
             return
         headers = Headers(scope=scope)
+        hosts = headers.getlist("host")
+        if len(hosts) > 1:
+            reason = f"the request has {len(hosts)} Host headers; HTTP allows one (RFC 9112, 3.2)"
+            await _refuse(scope, receive, send, 400, "bad_request", reason)
+            return
         host = headers.get("host")
         if not self.policy.host_allowed(host):
             shown = (host or "")[:100]

@@ -27,6 +27,9 @@ BACKOFF_RESET_AFTER_S = 10.0
 """Seconds of frames after which an opened source's reconnect delays start over from
 ``reconnect_min_s``; a source that fails sooner (a camera that drops every few seconds) goes on
 backing off instead of being redialled every second."""
+STARTING_GRACE_S = 1.0
+"""A camera without a first state ``open_timeout_s`` plus this many seconds after its reader started is
+``stalled`` (the open should have given up by then; the grace lets the reader report that itself)."""
 
 Opener = Callable[[CameraConfig, SourceKind, int], FrameStream]
 
@@ -49,7 +52,8 @@ class SourceReader(Worker):
     ``stall_timeout_s`` -> ``stalled``; waiting to reopen -> ``reconnecting`` (delays from
     ``Backoff``: ``reconnect_min_s`` doubling up to ``reconnect_max_s``, with jitter, never zero);
     ``failed`` after ``max_failures`` failed opens in a row; ``stopped`` at the end of a file that does
-    not loop or on ``stop()``. The delays start over once an opening has delivered frames for
+    not loop or on ``stop()``; no state at all ``open_timeout_s`` + ``STARTING_GRACE_S`` after the start
+    (an open that does not give up) -> ``stalled``. The delays start over once an opening has delivered frames for
     ``backoff_reset_after_s`` seconds. Files and image sequences are paced at their own frame rate; live
     sources are read as fast as they deliver. ``camera.fps`` caps the rate by skipping frames before
     colour conversion.
@@ -83,7 +87,9 @@ class SourceReader(Worker):
         super().__init__(f"source-{camera.id}")
         self._index = 0
         self._delivered = False
-        self._state_lock = threading.Lock()
+        self._state_lock = threading.RLock()
+        self._started_at = 0.0
+        """``time.monotonic()`` when the thread started (0 before)."""
         self.last_frame_at = 0.0
         """``time.monotonic()`` of the last frame handed on (0 before the first)."""
         self._last_state: tuple[CameraState, str] | None = None
@@ -107,11 +113,29 @@ class SourceReader(Worker):
         blocked read gives up on its own timeout and the reader then reconnects.
         """
         now = time.monotonic() if now is None else now
+        if self._stuck_starting(now):
+            return True
         timeout = self.camera.stall_timeout_s
         if self.state is CameraState.STREAMING and self.last_frame_at and now - self.last_frame_at > timeout:
             self._set_state(CameraState.STALLED, f"no frame for {timeout:g} s")
             return True
         return False
+
+    def _stuck_starting(self, now: float) -> bool:
+        """Mark the camera ``stalled`` if it has had no state (no frame, no failed open) for
+        ``open_timeout_s`` plus ``STARTING_GRACE_S`` since the reader started: an open that does not
+        give up (a FIFO without a writer, a driver that blocks) must not look like a camera starting."""
+        limit = self.camera.open_timeout_s + STARTING_GRACE_S
+        if not self._started_at or now - self._started_at <= limit:
+            return False
+        with self._state_lock:  # the reader may report its first state meanwhile
+            if self._last_state is not None:
+                return False
+            self._set_state(
+                CameraState.STALLED,
+                f"no frame {limit:g} s after starting, and the open did not give up at open_timeout_s",
+            )
+            return True
 
     def _set_state(self, state: CameraState, detail: str = "") -> None:
         detail = redact_text(detail, self._secrets)
@@ -133,6 +157,7 @@ class SourceReader(Worker):
 
     # -- the thread ---------------------------------------------------------------------------
     def _run(self) -> None:
+        self._started_at = time.monotonic()
         lower_current_thread(self.nice)
         failures = 0
         try:

@@ -80,6 +80,8 @@ class AvStream:
         fmt = None
         if kind is SourceKind.V4L2:
             url, fmt = url.removeprefix("v4l2://"), "v4l2"
+        no_answer = f"cannot open: no answer within {camera.open_timeout_s:g} s"
+        started = time.monotonic()
         try:
             self._container = av.open(
                 url,
@@ -89,8 +91,12 @@ class AvStream:
                 timeout=(camera.open_timeout_s, camera.stall_timeout_s / 2),
             )
         except av.error.ExitError:
-            raise SourceError(f"cannot open: no answer within {camera.open_timeout_s:g} s") from None
+            raise SourceError(no_answer) from None
         except (av.error.FFmpegError, OSError) as err:
+            if time.monotonic() - started >= camera.open_timeout_s:
+                # the open timed out: FFmpeg's RTSP demuxer reports its interrupted handshake as
+                # "Invalid data found when processing input"
+                raise SourceError(no_answer) from None
             raise SourceError(self._explain("cannot open", err)) from None
         try:
             self._stream = self._container.streams.video[0]

@@ -48,6 +48,7 @@ def daemon_config(tmp_path: Path, data_dir: Path, flush_interval_s: float) -> Da
     clip = dm.make_clip(tmp_path / "clip.mp4", frames=15)
     config = DaemonConfig(cameras=[CameraConfig(id="cam0", source=str(clip), loop=True)], data_dir=data_dir)
     config.model.weights = dm.make_constant_weights(tmp_path / "constant.pt")
+    config.model.detector = "sarm"  # the auto lifecycle has tests of its own
     config.store.flush_interval_s = flush_interval_s
     config.zenoh.enabled = False
     config.http.port = 0
