@@ -38,6 +38,7 @@ if TYPE_CHECKING:  # the public names; ``name as name``: re-exported (PEP 484)
     from models.eval import evaluate as evaluate
     from models.eval import plot_pr as plot_pr
     from models.export import export_model as export_model
+    from models.fusion import fuse_boxes as fuse_boxes
     from models.iou import rotated_iou as rotated_iou
     from models.iou import rotated_iou_pairs as rotated_iou_pairs
     from models.loss import RotatedYoloLoss as RotatedYoloLoss
