@@ -139,6 +139,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeat", type=int, default=3, help="timed runs per frame (median)")
     parser.add_argument("--dark", action="store_true", help="darken the frames first (fixed seed)")
     parser.add_argument("--sweep", action="store_true", help="also vary the teacher's parameters")
+    parser.add_argument(
+        "--no-low-light", action="store_true", help="the teacher without its dim-frame brightening"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object per row")
     parser.add_argument(
         "--only", metavar="TEXT", help="only the frames whose path contains TEXT (e.g. office)"
@@ -153,7 +156,7 @@ def main(argv: list[str] | None = None) -> None:
     rows: list[tuple[str, Any, float]] = []
     for name in args.detector:
         if name == "teacher":
-            rows.append(_teacher_row("teacher", TeacherConfig()))
+            rows.append(_teacher_row("teacher", TeacherConfig(low_light=not args.no_low_light)))
             if args.sweep:
                 rows += _sweep()
         else:

@@ -23,6 +23,7 @@ import torch
 from models.box_merge import suppress
 from models.detector import Detections
 from models.files import file_sha256
+from models.teacher.lowlight import brighten_dim
 from models.teacher.nanodet import INPUT_SIZE, NANODET_FILE, NanoDet
 from models.teacher.windows import (
     Disc,
@@ -56,6 +57,7 @@ class TeacherConfig:
             edge (cut-off parts of a person the neighbouring window sees whole); 0 keeps them.
         radial_angle: box angle from the radial direction (True) or the window's rotation (False).
         box_merge: refit each kept box to the candidates it suppressed (``models.box_merge``).
+        low_light: smooth and brighten a dim frame first (``models.teacher.lowlight``).
     """
 
     rotations: int = 24
@@ -70,6 +72,7 @@ class TeacherConfig:
     side_margin: float = 2.0
     radial_angle: bool = True
     box_merge: bool = True
+    low_light: bool = True
 
     def __post_init__(self) -> None:
         if self.rotations < 1:
@@ -162,6 +165,8 @@ class FisheyeTeacher:
         """Every window's kept persons in frame pixels, before ONMS: ``[N, 5]`` boxes, ``[N]`` scores."""
         if not isinstance(frame_bgr, np.ndarray) or frame_bgr.dtype != np.uint8 or frame_bgr.ndim != 3:
             raise ValueError("a frame must be a [H, W, 3] uint8 BGR numpy array")
+        if self.config.low_light:
+            frame_bgr = brighten_dim(frame_bgr)
         disc, windows = self._plan(frame_bgr.shape[1], frame_bgr.shape[0])
         found = self.upright(cut_windows(frame_bgr, windows, INPUT_SIZE))
         cfg = self.config

@@ -48,8 +48,9 @@ class AdaptConfig:
     Attributes:
         minutes: fine-tuning budget (labelling takes about a second a frame on top).
         max_frames: frames kept at most (evenly spread when more are distinct).
-        min_change: mean absolute grey-level difference (0-255) of 64x64 thumbnails under which a
-            frame counts as a near-duplicate of the last one kept.
+        min_change: mean absolute grey-level difference (0-255) of 64x64 thumbnails, at a lit
+            room's contrast (``near_duplicate``), under which a frame counts as a near-duplicate of
+            the last one kept.
         holdout: share of the kept frames held back for checking (at least one frame).
         floor: lowest teacher score kept (as ignored); conf: teacher score from which a box is a person
             (None: the teacher's counting threshold).
@@ -103,9 +104,21 @@ def thumbnail(image: np.ndarray) -> np.ndarray:
     return cv2.resize(grey, (64, 64), interpolation=cv2.INTER_AREA).astype(np.float32)
 
 
+LIT_CONTRAST = 64.0
+"""Grey-level standard deviation of a lit room's ``thumbnail``: ``min_change`` is in grey levels at it."""
+FLAT_CONTRAST = 12.0
+"""Under this contrast a thumbnail is flat (a dark, empty room): its changes are scaled up no further."""
+
+
 def near_duplicate(thumb: np.ndarray, last: np.ndarray | None, min_change: float) -> bool:
-    """Whether ``thumb`` differs from ``last`` (both ``thumbnail``s) by under ``min_change`` grey levels on average."""
-    return last is not None and float(np.abs(thumb - last).mean()) < min_change
+    """Whether ``thumb`` differs from ``last`` (both ``thumbnail``s) by under ``min_change`` grey levels
+    on average, at a lit room's contrast: the changes of a dim frame are scaled up by ``LIT_CONTRAST``
+    over its contrast (at most ``LIT_CONTRAST / FLAT_CONTRAST``), so people moving in a dark room are
+    change (darkened office frames differ by 1.0-1.4 grey levels, the same frames lit by 3.5-6.1)."""
+    if last is None:
+        return False
+    scale = max(LIT_CONTRAST / max(float(last.std()), FLAT_CONTRAST), 1.0)
+    return float(np.abs(thumb - last).mean()) * scale < min_change
 
 
 def distinct_frames(
@@ -142,6 +155,16 @@ def distinct_frames(
         picks = np.linspace(0, len(kept) - 1, max_frames).round().astype(int)
         kept = [kept[i] for i in sorted(set(picks.tolist()))]
     return kept, skipped
+
+
+def too_few_frames(kept: int, skipped: int, min_change: float) -> str:
+    """Why ``kept`` distinct frames (``skipped`` near-duplicates left out) are too few, and what to do."""
+    if skipped and min_change > 0:
+        return (
+            f"need at least 2 distinct frames, got {kept} ({skipped} near-duplicates skipped at --min-change "
+            f"{min_change:g}); --min-change 0 keeps them all, or take frames further apart (--every N)"
+        )
+    return f"need at least 2 distinct frames, got {kept}; give more frames (more files, or a longer video)"
 
 
 def decoded(frames: Iterable[tuple[str, bytes]]) -> Iterator[tuple[str, np.ndarray]]:
@@ -208,6 +231,8 @@ def adapt(
 
     _, init_meta = load_weights(init)
     kept, skipped = distinct_frames(frames, max_frames=cfg.max_frames, min_change=cfg.min_change)
+    if len(kept) < 2:
+        raise DataError("adapt", "frames", too_few_frames(len(kept), skipped, cfg.min_change))
     train_frames, held_frames = split_holdout(kept, cfg.holdout)
     conf = TeacherConfig().conf_threshold if cfg.conf is None else cfg.conf
     teacher = load_teacher(conf_threshold=cfg.floor, threads=cfg.threads)

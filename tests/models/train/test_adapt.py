@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))  # cli_
 from cli_args import flags
 from teacher_support import person_in_fisheye
 
-from models.train.adapt import distinct_frames, split_holdout
+from models.train.adapt import distinct_frames, near_duplicate, split_holdout, thumbnail, too_few_frames
 from models.weights import WeightsMeta, load_weights, save_weights
 from service.cli import main
 
@@ -52,6 +52,27 @@ def test_distinct_frames_skips_near_duplicates_and_spreads_the_rest() -> None:
     kept, skipped = distinct_frames(frames, max_frames=4, min_change=2.0)
     assert skipped == 4  # the still frames after the first
     assert len(kept) == 4 and kept[0][0] == "s0" and kept[-1][0] == "m10"
+
+
+def _room(rng: np.random.Generator, person_at: tuple[int, int]) -> np.ndarray:
+    """``[512, 512, 3]`` uint8: a textured room (the same for one ``rng`` seed) and one bright person."""
+    room = cv2.resize(
+        rng.integers(0, 256, (8, 8)).astype(np.uint8), (512, 512), interpolation=cv2.INTER_CUBIC
+    )
+    cv2.circle(room, person_at, 40, 255, -1)
+    return cv2.cvtColor(room, cv2.COLOR_GRAY2BGR)
+
+
+def test_people_moving_in_a_dark_room_are_change_and_sensor_noise_in_an_empty_one_is_not() -> None:
+    a, b = (_room(np.random.default_rng(0), at) for at in ((150, 150), (330, 300)))
+    lit = [thumbnail(x) for x in (a, b)]
+    dark = [thumbnail(cv2.convertScaleAbs(x, alpha=0.2)) for x in (a, b)]
+    assert float(np.abs(dark[0] - dark[1]).mean()) < 2.0 <= float(np.abs(lit[0] - lit[1]).mean())
+    assert not near_duplicate(lit[1], lit[0], 2.0) and not near_duplicate(dark[1], dark[0], 2.0)
+    assert near_duplicate(lit[0] + 1.0, lit[0], 2.0)  # the lit room one grey level brighter
+    rng = np.random.default_rng(1)
+    black = [thumbnail(rng.normal(3.0, 4.0, (1024, 1024, 3)).clip(0, 255).astype(np.uint8)) for _ in range(2)]
+    assert near_duplicate(black[1], black[0], 2.0)
 
 
 def test_holdout_is_spread_and_never_empty() -> None:
@@ -112,6 +133,31 @@ def test_adapt_bad_input_exits_2(
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def test_adapt_on_one_scene_says_that_min_change_0_keeps_the_frames(
+    tiny_init: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Ten consecutive frames of one video (sensor noise only) are near-duplicates of the first: the
+    one-line error says so and names the flag that keeps them, before any labelling."""
+    folder = tmp_path / "clip"
+    folder.mkdir()
+    frame = person_in_fisheye(90.0, size=256)[0]
+    rng = np.random.default_rng(0)
+    for i in range(10):
+        noisy = np.clip(frame.astype(np.int16) + rng.integers(-1, 2, frame.shape), 0, 255).astype(np.uint8)
+        cv2.imwrite(str(folder / f"f{i:02d}.png"), noisy)
+    argv = ["adapt", *flags(source=folder, out=tmp_path / "o.pt", weights=tiny_init, no_progress=True)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "need at least 2 distinct frames, got 1 (9 near-duplicates skipped at --min-change 2)" in err
+    assert "--min-change 0 keeps them all" in err
+
+
+def test_too_few_frames_without_near_duplicates_asks_for_more_frames() -> None:
+    message = too_few_frames(1, 0, 2.0)
+    assert "got 1" in message and "give more frames" in message and "--min-change" not in message
 
 
 def test_adapt_missing_source_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

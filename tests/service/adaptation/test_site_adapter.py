@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -35,13 +36,14 @@ def _feed(mailbox: LatestFrame, i: int) -> None:
 
 def test_collector_skips_near_duplicates_and_resumes_from_disk(tmp_path: Path) -> None:
     collector = FrameCollector(tmp_path / "frames", needed=3, min_change=2.0)
-    still = np.full((64, 64, 3), 100, np.uint8)
+    still = dm.moving_frame(0, 64, 64)
     assert collector.offer(still)
     assert not collector.offer(still.copy())  # a near-duplicate
     assert collector.skipped == 1
-    assert collector.offer(np.full((64, 64, 3), 160, np.uint8))
+    moved = dm.moving_frame(9, 64, 64)
+    assert collector.offer(moved)
     again = FrameCollector(tmp_path / "frames", needed=3, min_change=2.0)  # a restart
-    assert again.count == 2 and not again.offer(np.full((64, 64, 3), 161, np.uint8))  # like the last one
+    assert again.count == 2 and not again.offer(cv2.add(moved, 1))  # like the last one
     assert again.offer(still) and again.full and not again.offer(np.zeros((64, 64, 3), np.uint8))
     assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == [
         "frame_00000.jpg",
