@@ -24,7 +24,7 @@ cameras:                          # the cameras; ids must be unique
     stall_timeout_s: 5.0          # no frame this long: state 'stalled', then reopen
     reconnect_min_s: 1.0          # first reconnect delay; doubles each try (+-25 % jitter, kept
                                   # between reconnect_min_s and reconnect_max_s)
-    reconnect_max_s: 30.0         # longest reconnect delay
+    reconnect_max_s: 5.0         # longest reconnect delay
     max_failures: null            # failed opens in a row before 'failed' (null: retry forever
                                   # for live sources, 3 for files and image sequences)
     zones:                        # named regions: people inside (box centres) and their dwell times
@@ -47,19 +47,25 @@ cameras:                          # the cameras; ids must be unique
       max_lost: 15                # passes a track survives unseen before it is dropped
       line_hysteresis_px: 6.0     # dead band either side of a line: jitter in it never counts
       zone_exit_after_s: 2.0      # unseen this long: the person has left the zone
-    adaptation:                   # site adaptation in the background (service.adaptation): the daemon
-                                  # collects this camera's frames, runs `occupancy adapt` on them at
-                                  # nice 19 and switches the camera to the result if it agrees better
-                                  # with the teacher; files in {data_dir}/adaptation/{id}/
-      enabled: false              # off by default: it uses idle CPU for `minutes` (and ~1 s a frame)
-      frames: 120                 # distinct frames to collect first (a fifth are held back to check)
-      interval_s: 30              # seconds between collected frames (120 frames: one hour)
-      min_change: 2.0             # a frame this close to the last one kept (mean grey levels) is skipped
-      minutes: 30                 # fine-tuning budget
+    adaptation:                   # how SARM learns this camera (service.adaptation): the daemon
+                                  # collects its frames, runs `occupancy adapt` on them at nice 19 and
+                                  # keeps the result when it agrees better with the teacher; under
+                                  # model.detector auto, SARM counts once it passes model.auto's bar.
+                                  # Files in {data_dir}/adaptation/{id}/ (frames deleted after success)
+      enabled: null               # null: on with detector auto, off with sarm/teacher; false: no learning
+      frames: 48                  # distinct frames to collect first (a fifth are held back to check)
+      interval_s: 3               # seconds between collected frames (48 frames: under 3 minutes)
+      min_change: 2.0             # a frame this close to the last one kept (mean grey levels at a lit room's contrast) is skipped
+      minutes: 8                  # fine-tuning budget of one round
       threads: 1                  # threads of the adaptation process
       nice: 19                    # its niceness (19: only CPU the daemon leaves)
       min_gain: 0.02              # AP50 agreement gain needed to use the adapted weights
       repeat_h: 0                 # adapt again with fresh frames after this many hours (0: once)
+      retry_min_s: 30             # a failed adaptation is tried again after this long (doubling) ...
+      retry_max_s: 3600           # ... up to this long between tries ...
+      max_retries: 8              # ... at most this many times in a row (null: forever)
+      max_bytes: 200000000        # most bytes the collected frames may take
+      keep_frames: false          # keep the frames after a successful adaptation
   - id: meeting
     source: /var/lib/occupancy/meeting.mp4
     loop: true
@@ -68,7 +74,16 @@ cameras:                          # the cameras; ids must be unique
       points: [[100, 100], [1900, 100], [1900, 1900], [100, 1900]]
 
 model:                            # the detector (SARM rotated-YOLO + ONMS)
-  detector: sarm                  # sarm | teacher (COCO rotate-and-detect: more accurate, ~1 pass/s on 2 cores)
+  detector: auto                  # auto: the teacher counts a camera while SARM learns it, then SARM
+                                  # (audited); sarm | teacher: one detector only
+  auto:                           # how auto decides (service.counting)
+    min_agreement: 0.85           # AP50 agreement with the teacher SARM needs on a camera to count it
+    max_count_error: 0.5          # and at most this mean count difference a frame
+    audit_interval_s: 60          # a proven camera: the teacher checks one frame this often
+    audit_window: 30              # the rolling agreement is over this many checks
+    teacher_hz: 0.5               # teacher passes a second per learning camera (the rest: adaptation)
+    min_brightness: 80            # checks abstain on darker frames (the teacher fails in the dark)
+    max_noise: 4.0                # and on noisier ones
   weights: null                   # a .pt (or .onnx with backend onnxruntime); null: bundled default;
                                   # reloaded without a restart when the file changes or on SIGHUP
   variant: null                   # refuse weights of another variant (null: any)
@@ -154,5 +169,6 @@ rtsp:                             # rtsp://HOST:PORT/{camera} (VLC, ffmpeg, NVRs
 
 data_dir: ./occupancy-data        # writable folder for history.sqlite3
 log_level: info                   # debug | info | warning | error
+adaptation_slots: 1               # adaptation processes at once (other cameras wait their turn)
 frame_path_nice: 5                # niceness added to decode/encode threads: when the CPU is short
                                   # the detector (the counts) gets it first; 0 treats them alike

@@ -16,23 +16,28 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
 from clients.backoff import Backoff
-from service.adaptation import SiteAdapter
+from service.adaptation import SiteAdapter, adapt_command
+from service.adaptation.site import AdaptCommand
 from service.config.load import resolve_token
-from service.config.model import DaemonConfig
+from service.config.model import CameraConfig, DaemonConfig
+from service.counting import CameraCounting, FloorTeacher
+from service.counting.teacher import TEACHER_WORK_SIDE
 from service.errors import OccupancyError, StoreError, UsageError
 from service.hub import Hub
+from service.known_good import KnownGoodWeights
 from service.pipeline import BatchDetector, Pipeline
 from service.reload import WeightsWatcher
 from service.sources import SourceReader, StallWatchdog, redact_url
 from service.store import HistoryStore
 from service.systemd_notify import SystemdNotifier
-from service.types import CameraInfo, CameraState
+from service.types import AdaptationState, CameraInfo, CameraState, CountingPhase, CountingStatus
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +83,29 @@ def load_configured_detector(config: DaemonConfig, weights: Path | None = None) 
     )
 
 
+def load_auto_teacher(config: DaemonConfig) -> FloorTeacher:
+    """The teacher of ``model.detector: auto``: loaded with its floor at the adaptation's (its boxes
+    between that and its counting threshold are the audits' ignored ones). Raises what
+    ``models.load_teacher`` raises (``models.WeightsError`` for a missing or damaged file)."""
+    import models
+    from models.teacher import TeacherConfig
+    from models.train.adapt import AdaptConfig
+
+    floor, conf = AdaptConfig().floor, TeacherConfig().conf_threshold
+    threads = config.model.threads or default_torch_threads()
+    teacher = models.load_teacher(
+        floor, config.model.nms_threshold, threads=threads, box_merge=config.model.box_merge
+    )
+    return FloorTeacher(teacher, conf, floor)
+
+
+def fixed_counting(detector: str) -> CountingStatus:
+    """The ``counting`` status of a camera under ``model.detector: sarm`` or ``teacher`` (no lifecycle)."""
+    who = "the teacher" if detector == "teacher" else "SARM"
+    return CountingStatus(detector, CountingPhase.PROVEN, since=time.time(),
+                          reason=f"counting with {who} only (model.detector: {detector})")  # fmt: skip
+
+
 def web_root() -> Path | None:
     """``clients/web`` (the dashboard and viewer pages), found without importing ``clients``."""
     spec = importlib.util.find_spec("clients")
@@ -121,7 +149,17 @@ class Daemon:
     ``zenoh`` (the publisher, None when disabled or not installed).
     """
 
-    def __init__(self, config: DaemonConfig, *, detector: BatchDetector | None = None) -> None:
+    def __init__(
+        self,
+        config: DaemonConfig,
+        *,
+        detector: BatchDetector | None = None,
+        load_teacher: Callable[[DaemonConfig], FloorTeacher] = load_auto_teacher,
+        adapt_command: AdaptCommand = adapt_command,
+    ) -> None:
+        """``detector``: a SARM detector to count with instead of the configured weights;
+        ``load_teacher`` and ``adapt_command``: how the auto teacher is loaded and what the adaptation
+        child runs (``service.adaptation.site.adapt_command``; tests run other real programs)."""
         cameras = [c for c in config.cameras if c.enabled]
         if not cameras:
             raise UsageError("no cameras configured: give --source or a config file with cameras")
@@ -129,6 +167,9 @@ class Daemon:
         self.cameras = cameras
         self.hub = Hub(camera_infos(config))
         self._detector = detector
+        self._load_auto_teacher, self._adapt_command = load_teacher, adapt_command
+        self.known_good = KnownGoodWeights(config, load_configured_detector, self.hub.degraded)
+        """Loads the configured weights files, keeping and falling back to last good copies."""
         self.store: HistoryStore | None = None
         self.pipeline: Pipeline | None = None
         self.readers: list[SourceReader] = []
@@ -137,7 +178,11 @@ class Daemon:
         self.api_server: Any = None
         self.weights_watcher: WeightsWatcher | None = None
         self.adapters: dict[str, SiteAdapter] = {}
-        """Background site adaptation of each camera with ``adaptation.enabled`` (``service.adaptation``)."""
+        """Background site adaptation of each camera that adapts (``service.adaptation``)."""
+        self.countings: dict[str, CameraCounting] = {}
+        """Each camera's auto lifecycle under ``model.detector: auto`` (``service.counting``)."""
+        self.teacher: FloorTeacher | None = None
+        """The auto teacher (None outside auto, or when it did not load: ``hub.degraded["teacher"]``)."""
         self.zenoh: Any = None
         self.rtsp: Any = None
         """The RTSP publisher (``service.publishers.rtsp.RtspPublisher``) once serving, else None."""
@@ -149,12 +194,15 @@ class Daemon:
     def start(self) -> Daemon:
         cfg = self.config
         cfg.http.token = resolve_token(cfg.http)  # the environment's wins, as in the API; never printed
-        detector = self._detector or load_configured_detector(cfg)
+        detector = self._detector or self.known_good.model_detector(self._model_weights())
         self.adapters = self._site_adapters()
-        own_weights = {c.id: c.weights for c in self.cameras if c.weights is not None}
-        # an adapting camera has its own detector: its adapted weights, else the ones it starts from
-        own_weights.update({camera_id: a.weights_to_run() for camera_id, a in self.adapters.items()})
-        own = {camera_id: load_configured_detector(cfg, path) for camera_id, path in own_weights.items()}
+        own = self._own_detectors()
+        if cfg.model.detector == "auto":
+            self.teacher = self._load_teacher()
+            self.countings = self._countings(detector, own)
+        else:
+            for hub_cam in self.hub.cameras():
+                hub_cam.counting.publish(fixed_counting(cfg.model.detector))
         self._start_store()
         sinks = [self.store.record] if self.store is not None else []
         self.pipeline = Pipeline(
@@ -167,10 +215,14 @@ class Daemon:
             nice=cfg.frame_path_nice,
             camera_detectors=own,
             line_totals=self._stored_line_totals(),
+            teacher=self.teacher,
+            countings=self.countings,
         )
         self._start_weights_watcher()
         input_size = int(getattr(detector, "input_size", 0) or 0)
         work_side = max(cfg.video.max_side, input_size)
+        if cfg.model.detector in ("auto", "teacher"):
+            work_side = max(work_side, TEACHER_WORK_SIDE)
         for camera in self.cameras:
             cam = self.hub.get(camera.id)
             assert cam is not None
@@ -201,12 +253,73 @@ class Daemon:
         )
         return self
 
+    def _own_detectors(self) -> dict[str, BatchDetector]:
+        """The detectors of the cameras with their own weights: ``cameras[].weights``, or an adapting
+        camera's adapted weights (else the ones it starts from). Adapted weights that do not load are
+        dropped and the camera learns again from its starting ones."""
+        own = {c.id: self.known_good.start(c.id, c.weights) for c in self.cameras if c.weights is not None}
+        for camera_id, adapter in self.adapters.items():
+            path = adapter.weights_to_run()
+            if path == adapter.site:
+                try:
+                    own[camera_id] = load_configured_detector(self.config, path)
+                    continue
+                except Exception as err:
+                    adapter.discard_site(str(err))
+            own[camera_id] = self.known_good.start(camera_id, adapter.weights_to_run())
+        return own
+
+    def _load_teacher(self) -> FloorTeacher | None:
+        """The auto teacher, or None (SARM counts every camera; health says degraded, and why)."""
+        try:
+            return self._load_auto_teacher(self.config)
+        except Exception as err:
+            reason = f"the teacher did not load ({err}); every camera counts with SARM"
+            log.error("%s", reason)
+            self.hub.degraded["teacher"] = reason
+            return None
+
+    def _countings(self, detector: BatchDetector, own: dict[str, BatchDetector]) -> dict[str, CameraCounting]:
+        """Each camera's auto lifecycle, restored from ``{data_dir}/adaptation/{camera}/counting.json``."""
+        countings = {}
+        for camera in self.cameras:
+            adapter = self.adapters.get(camera.id)
+            sarm = own.get(camera.id, detector)
+            cam = self.hub.get(camera.id)
+            assert cam is not None
+            counting = CameraCounting(
+                camera.id,
+                self.config.model.auto,
+                self.config.data_dir / "adaptation" / camera.id,
+                sarm_conf=float(sarm.conf_threshold),
+                teacher_conf=self.teacher.conf_threshold if self.teacher else 0.35,
+                teacher_floor=self.teacher.floor if self.teacher else 0.2,
+                teacher=self.teacher is not None,
+                teacher_problem=self.hub.degraded.get("teacher", ""),
+                learns=adapter is not None,
+                sarm_ready=self._sarm_ready(camera, adapter),
+                publish=cam.counting.publish,
+                on_drift=adapter.on_drift if adapter else None,
+            )
+            if adapter is not None:
+                adapter.counting = counting
+            cam.counting.publish(counting.status)
+            countings[camera.id] = counting
+        return countings
+
+    @staticmethod
+    def _sarm_ready(camera: CameraConfig, adapter: SiteAdapter | None) -> bool:
+        """Whether the weights a camera runs now are the ones its proven phase was reached with."""
+        if adapter is None:
+            return camera.weights is not None
+        return adapter.status.state == AdaptationState.ADAPTED
+
     def _start_weights_watcher(self) -> None:
         """Watch the weights files in use (``service.reload``) unless a detector was passed in."""
         assert self.pipeline is not None
         files = {c.id: c.weights for c in self.cameras if c.weights is not None}
         files.update({camera_id: adapter.init for camera_id, adapter in self.adapters.items()})
-        if self._detector is None and self.config.model.detector == "sarm":
+        if self._detector is None and self.config.model.detector in ("sarm", "auto"):
             files[""] = self._model_weights()
         if not files:
             return
@@ -214,7 +327,7 @@ class Daemon:
         def load(key: str, path: Path) -> BatchDetector:
             if key in self.adapters:  # its adapted weights while they belong to this file
                 path = self.adapters[key].weights_to_run(path)
-            return load_configured_detector(self.config, path if key else None)
+            return self.known_good.reload(key, path)
 
         self.weights_watcher = WeightsWatcher(files, load, self.pipeline.detect.swap)
         self.weights_watcher.start()
@@ -234,11 +347,14 @@ class Daemon:
     def _site_adapters(self) -> dict[str, SiteAdapter]:
         """A ``SiteAdapter`` for each camera with ``adaptation.enabled``, in ``{data_dir}/adaptation/{id}``."""
         adapters = {}
+        slots = threading.Semaphore(self.config.adaptation_slots)
         for c in self.cameras:
-            if c.adaptation.enabled:
+            if self.config.adapts(c):
                 init = c.weights or self._model_weights()
                 folder = self.config.data_dir / "adaptation" / c.id
-                adapters[c.id] = SiteAdapter(c.id, c.adaptation, folder, init)
+                adapters[c.id] = SiteAdapter(
+                    c.id, c.adaptation, folder, init, command=self._adapt_command, slots=slots
+                )
         return adapters
 
     def _start_adapters(self) -> None:
@@ -400,7 +516,7 @@ class Daemon:
         """
         if self.pipeline is None or self.stopped:
             return False
-        expected = 1 + len(self.pipeline.outputs)
+        expected = len(self.pipeline.workers) + len(self.pipeline.outputs)
         if len(self.pipeline.alive_threads()) < expected:
             return False
         now = time.time()
@@ -461,15 +577,18 @@ def run_until_signal(daemon: Daemon, *, on_started: Any = None) -> int:
     return 0
 
 
-def exit_if_lingering(daemon: Daemon, code: int) -> int:
+def exit_if_lingering(daemon: Daemon, code: int, *, last_line: str = "") -> int:
     """After ``stop()``: if a thread is still inside native code (a long detector pass, a blocked
-    read), end the process now with ``code`` rather than let interpreter shutdown abort under it.
-    History is already committed at this point. Returns ``code`` when nothing lingers."""
+    read), end the process now with ``code`` rather than let interpreter shutdown abort under it
+    (``last_line``, when given, is the last thing written to stderr). History is already committed
+    at this point. Returns ``code`` when nothing lingers."""
     lingering = daemon.lingering_threads()
     if not lingering:
         return code
     log.warning("exiting with threads still busy: %s", ", ".join(lingering))
     logging.shutdown()
+    if last_line:
+        print(last_line, file=sys.stderr)
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)

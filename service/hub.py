@@ -28,6 +28,7 @@ from service.types import (
     CameraInfo,
     CameraState,
     CameraStatus,
+    CountingStatus,
     CountSnapshot,
     VideoFormat,
     VideoSample,
@@ -164,6 +165,8 @@ class CameraHub:
     counts: Topic[CountSnapshot] = field(init=False)
     status: Topic[CameraStatus] = field(init=False)
     video: Topic[VideoSample] = field(init=False)
+    counting: Topic[CountingStatus] = field(init=False)
+    """Which detector counts the camera and why (``service.counting``), published when it changes."""
     counters: CameraCounters = field(default_factory=CameraCounters)
     video_format: VideoFormat | None = None
     latest_frame: np.ndarray | None = None
@@ -181,6 +184,7 @@ class CameraHub:
         self.counts = Topic(f"{cam}/count")
         self.status = Topic(f"{cam}/status")
         self.video = Topic(f"{cam}/video")
+        self.counting = Topic(f"{cam}/counting")
         self.status.publish(CameraStatus(cam, CameraState.STARTING, timestamp=0.0))
 
     @property

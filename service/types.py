@@ -352,7 +352,8 @@ class AdaptationState(enum.StrEnum):
     REJECTED = "rejected"
     """The adapted weights did not beat the starting ones by ``min_gain``: the camera keeps its weights."""
     FAILED = "failed"
-    """The adaptation process failed (``error`` says why); the camera keeps its weights."""
+    """The adaptation process failed (``error`` says why); the camera keeps its weights and it is tried
+    again at ``next_try_at``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -376,6 +377,10 @@ class AdaptationStatus:
     error: str | None = None
     runs: int = 0
     """Adaptation processes finished (accepted or not) since this camera's frames were first collected."""
+    retries: int = 0
+    """Failed tries in a row (0 after one that did not fail)."""
+    next_try_at: float | None = None
+    """When a failed adaptation is tried again (None: not failed, or no more tries until a restart)."""
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -391,4 +396,60 @@ class AdaptationStatus:
             "weights": self.weights,
             "error": self.error,
             "runs": self.runs,
+            "retries": self.retries,
+            "next_try_at": iso_utc(self.next_try_at) if self.next_try_at is not None else None,
+        }
+
+
+class CountingPhase(enum.StrEnum):
+    """Where a camera stands in the ``model.detector: auto`` lifecycle (``service.counting``)."""
+
+    LEARNING = "learning"
+    """The teacher counts; SARM is being adapted to the camera in the background."""
+    PROVEN = "proven"
+    """SARM counts: its adapted weights agreed with the teacher; the teacher audits one frame now and then."""
+    DRIFTED = "drifted"
+    """The audits fell below the agreement bar: the teacher counts again and SARM learns the camera again."""
+
+
+@dataclass(frozen=True, slots=True)
+class Agreement:
+    """SARM against the teacher on one camera: ``ap50`` (AP at IoU 0.5, the teacher's confident boxes
+    as truth) and ``count_error`` (mean absolute count difference per frame) over ``frames`` frames;
+    None before any frame was compared."""
+
+    ap50: float | None = None
+    count_error: float | None = None
+    frames: int = 0
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "ap50": None if self.ap50 is None else round(self.ap50, 4),
+            "count_error": None if self.count_error is None else round(self.count_error, 4),
+            "frames": self.frames,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class CountingStatus:
+    """Which detector counts a camera and why: the ``counting`` object of the camera and count
+    documents (HTTP, Zenoh status). ``detector`` is ``"teacher"`` or ``"sarm"``; ``agreement`` is the
+    held-back frames' agreement while learning, then the audits' rolling one; ``since`` (epoch
+    seconds) when the phase began; ``reason`` one line (why it counts with this detector)."""
+
+    detector: str
+    phase: CountingPhase
+    agreement: Agreement = Agreement()
+    since: float = 0.0
+    reason: str = ""
+    audits_skipped: int = 0
+    """Audits that abstained (the teacher is unreliable on the frame: too dark or noisy)."""
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "detector": self.detector,
+            "phase": str(self.phase),
+            "agreement": self.agreement.to_json(),
+            "since": iso_utc(self.since) if self.since else None,
+            "reason": self.reason,
         }

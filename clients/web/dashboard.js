@@ -123,6 +123,7 @@ class Card {
         </div>
         <dl class="figures zones" aria-label="Zones" hidden></dl>
         <dl class="figures lines" aria-label="Counting lines" hidden></dl>
+        <p class="counting" aria-label="What counts" hidden></p>
         <p class="adaptation" aria-label="Site adaptation" hidden></p>
         <canvas class="chart" aria-label="Count over the last hour" role="img"></canvas>
         <p class="stream-links" hidden></p>
@@ -142,12 +143,17 @@ class Card {
     this.linesEl.dataset.linesFor = cam.id;
     this.adaptEl = el.querySelector(".adaptation");
     this.adaptEl.dataset.adaptationFor = cam.id;
+    this.countingEl = el.querySelector(".counting");
+    this.countingEl.dataset.countingFor = cam.id;
+    this.counting = cam.counting || null;
+    this.adaptation = null;
     this.adaptationOff = false; // set by the first 404 (adaptation.enabled is off): not asked again
     this.analyticsTimer = 0;
     this.analyticsAt = 0;
     this.analyticsBusy = false;
     this.el = el;
     this.showStreams(streams);
+    this.showCounting();
     this.chart = new CountChart(el.querySelector("canvas"), { stepS: HISTORY_STEP_S });
     this.thumbTimer = 0;
     this.img.addEventListener("load", () => this._nextThumb());
@@ -213,12 +219,14 @@ class Card {
     if (!document.hidden && due) {
       this.analyticsAt = Date.now();
       this.analyticsBusy = true;
-      const [zones, lines, adaptation] = await Promise.allSettled([
+      const [zones, lines, adaptation, camera] = await Promise.allSettled([
         getJson(cameraPath(this.id, "zones")),
         getJson(cameraPath(this.id, "lines")),
         this.adaptationOff ? Promise.resolve(null) : getJson(cameraPath(this.id, "adaptation")),
+        getJson(cameraPath(this.id)),
       ]);
       this.analyticsBusy = false;
+      if (camera.status === "fulfilled" && camera.value) this.counting = camera.value.counting || null;
       if (zones.status === "fulfilled") this.showZones(zones.value.zones || []);
       if (lines.status === "fulfilled") this.showLines(lines.value.lines || []);
       if (adaptation.status === "fulfilled" && adaptation.value) this.showAdaptation(adaptation.value);
@@ -226,6 +234,7 @@ class Card {
         this.adaptationOff = true;
         this.adaptEl.hidden = true;
       }
+      this.showCounting();
       if (zones.status === "fulfilled" && lines.status === "fulfilled") this.el.dataset.figures = "loaded";
     }
     this.analyticsTimer = setTimeout(() => this.loadAnalytics({ force: false }), ANALYTICS_MS);
@@ -252,8 +261,36 @@ class Card {
     );
   }
 
+  /**
+   * One line saying what counts this camera and why (`counting`: the auto lifecycle's phase), with
+   * the adaptation's progress while the camera is learning.
+   */
+  showCounting() {
+    const c = this.counting;
+    if (!c) {
+      this.countingEl.hidden = true;
+      return;
+    }
+    let text = c.reason || `Counting with ${c.detector}`;
+    const a = this.adaptation;
+    const learning = c.phase !== "proven" && c.detector === "teacher";
+    if (learning && a && a.state === "collecting") {
+      const again = c.phase === "drifted" ? "The camera changed; learning it again" : "Learning this camera";
+      text = `${again}: ${a.frames}/${a.frames_needed} frames; counting with the teacher`;
+    } else if (learning && a && a.state === "adapting") {
+      text = "Learning this camera: SARM is being fine-tuned in the background; counting with the teacher";
+    }
+    this.countingEl.textContent = text.charAt(0).toUpperCase() + text.slice(1);
+    this.countingEl.dataset.countingPhase = c.phase;
+    this.countingEl.dataset.countingDetector = c.detector;
+    this.countingEl.title = c.agreement && c.agreement.frames ? `agreement over ${c.agreement.frames} frames` : "";
+    this.countingEl.hidden = false;
+    if (learning && a && (a.state === "collecting" || a.state === "adapting")) this.adaptEl.hidden = true; // said above
+  }
+
   /** The camera's background site adaptation (`cameras[].adaptation`): where it stands. */
   showAdaptation(doc) {
+    this.adaptation = doc;
     const ap = (figures) => (figures && typeof figures.ap50 === "number" ? figures.ap50.toFixed(2) : "–");
     const gain = `AP50 ${ap(doc.before)} → ${ap(doc.after)} against the teacher`;
     const text = {
@@ -267,6 +304,7 @@ class Card {
     this.adaptEl.dataset.adaptationState = doc.state;
     this.adaptEl.title = doc.weights ? `weights: ${doc.weights}` : "";
     this.adaptEl.hidden = false;
+    this.showCounting();
   }
 
   /** One row per item in `box`, which is hidden when there are none. */

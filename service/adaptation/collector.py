@@ -27,12 +27,14 @@ class FrameCollector:
         folder: where the frames are written (created; the frames already there count).
         needed: how many frames make a full set.
         min_change: mean grey-level difference of 64x64 thumbnails under which a frame is skipped.
+        max_bytes: the set is also full once its files take this many bytes.
     """
 
-    def __init__(self, folder: Path, *, needed: int, min_change: float) -> None:
-        self.folder, self.needed, self.min_change = folder, needed, min_change
+    def __init__(self, folder: Path, *, needed: int, min_change: float, max_bytes: int | None = None) -> None:
+        self.folder, self.needed, self.min_change, self.max_bytes = folder, needed, min_change, max_bytes
         folder.mkdir(parents=True, exist_ok=True)
         self._files = sorted(folder.glob("frame_*.jpg"))
+        self.bytes = sum(path.stat().st_size for path in self._files)
         self._last: np.ndarray | None = None
         if self._files:
             image = cv2.imread(str(self._files[-1]), cv2.IMREAD_COLOR)
@@ -45,7 +47,7 @@ class FrameCollector:
 
     @property
     def full(self) -> bool:
-        return self.count >= self.needed
+        return self.count >= self.needed or (self.max_bytes is not None and self.bytes >= self.max_bytes)
 
     def offer(self, image: np.ndarray) -> bool:
         """Keep ``image`` (``[H, W, 3]`` uint8 BGR, not modified) unless the set is full or it is a
@@ -65,6 +67,7 @@ class FrameCollector:
         partial.write_bytes(jpeg.tobytes())
         os.replace(partial, path)  # never a half-written frame for the adaptation to read
         self._files.append(path)
+        self.bytes += len(jpeg)
         self._last = thumb
         return True
 
@@ -72,4 +75,4 @@ class FrameCollector:
         """Start a fresh set (for the next adaptation)."""
         for path in self._files:
             path.unlink(missing_ok=True)
-        self._files, self._last = [], None
+        self._files, self._last, self.bytes = [], None, 0

@@ -11,13 +11,24 @@ The loop, on its own thread, for a camera with ``adaptation.enabled``:
    are fine-tuned within ``minutes``, and their agreement with the teacher on held-back frames is
    measured before and after;
 3. **adapted** or **rejected**: when the adapted weights beat the starting ones by ``min_gain`` AP50
-   they become the camera's (``site.pt``; swapped between two detection passes, video and counts go
-   on), else the camera keeps its weights; **failed** when the process failed;
+   (or pass the auto bar, below) they become the camera's (``site.pt``; swapped between two detection
+   passes, video and counts go on) and the frames are deleted (``keep_frames`` keeps them), else the
+   camera keeps its weights; **failed** when the process failed: tried again after ``retry_min_s``,
+   doubling up to ``retry_max_s``, at most ``max_retries`` times in a row;
 4. after ``repeat_h`` hours (when set) it collects fresh frames and adapts again.
+
+Under ``model.detector: auto`` the adapter reports each round's agreement to the camera's lifecycle
+(``counting``, ``service.counting.CameraCounting``): at the bar the camera is proven and SARM counts
+it; short of it, another round starts at once on fresh frames, from the best weights so far
+(``site.pt`` once there is one), so the camera keeps learning until it is proven; a drift
+(:meth:`SiteAdapter.relearn`) starts a round again. The child runs with ``--parent-pid`` (it ends
+when the daemon does, even by SIGKILL) and its pid in ``adapt.pid``: a start that finds a child of a
+killed daemon still running on the folder ends it first.
 
 Everything lives in ``{data_dir}/adaptation/{camera}/``: ``frames/``, ``site.pt``, ``status.json``,
 ``adapt.log`` (the child's output). A restart runs ``site.pt`` again when it was adapted from the
-weights the camera starts from now (the file records their checksum), and does not run a rejected
+weights the camera starts from now (the file records their checksum, or ``status.json`` records the
+chain of rounds that led to it from them), and does not run a rejected
 adaptation of them again (until ``repeat_h``); a failed or interrupted one is tried again at once
 from the frames on disk, and so is everything when the configured weights changed.
 """
@@ -29,6 +40,7 @@ import json
 import logging
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -38,13 +50,16 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from clients.backoff import Backoff
 from models.errors import WeightsError
 from models.weights import WeightsMeta, load_weights
 from service.adaptation.collector import FrameCollector
+from service.adaptation.lifeline import stale_child
 from service.config.model import AdaptationConfig
+from service.counting import AuditFrame, CameraCounting
 from service.hub import CameraHub
 from service.sources.frame import LatestFrame
-from service.types import AdaptationState, AdaptationStatus
+from service.types import AdaptationState, AdaptationStatus, Agreement
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +78,7 @@ def adapt_command(frames: Path, init: Path, out: Path, work: Path, cfg: Adaptati
         sys.executable, "-m", "service", "adapt",
         "--source", str(frames), "--weights", str(init), "--out", str(out), "--work", str(work),
         "--minutes", f"{cfg.minutes:g}", "--threads", str(cfg.threads), "--max-frames", str(cfg.frames),
-        "--min-change", "0", "--no-progress", "--json",
+        "--min-change", "0", "--no-progress", "--json", "--parent-pid", str(os.getpid()),
     ]  # fmt: skip
 
 
@@ -80,6 +95,19 @@ def adapted_from(weights: Path) -> str | None:
     meta = _metadata(weights)
     record = meta.recipe.get("adapt") if meta is not None and isinstance(meta.recipe, dict) else None
     return str(record["init_sha256"]) if isinstance(record, dict) and "init_sha256" in record else None
+
+
+def held_back_agreement(weights: Path) -> Agreement | None:
+    """The agreement with the teacher an adapted weights file recorded on its held-back frames
+    (``recipe["adapt"]["after"]``); None for a file that is not adapted or does not load."""
+    meta = _metadata(weights)
+    record = meta.recipe.get("adapt") if meta is not None and isinstance(meta.recipe, dict) else None
+    if not isinstance(record, dict):
+        return None
+    after = record.get("after")
+    if not isinstance(after, dict) or "ap50" not in after or "count_mae" not in after:
+        return None
+    return Agreement(float(after["ap50"]), float(after["count_mae"]), int(record.get("holdout_frames", 0)))
 
 
 def weights_checksum(weights: Path) -> str | None:
@@ -109,11 +137,20 @@ class SiteAdapter:
         init: Path,
         *,
         command: AdaptCommand = adapt_command,
+        slots: threading.Semaphore | None = None,
     ) -> None:
         self.camera_id, self.cfg, self.folder, self.init, self.command = camera_id, cfg, folder, init, command
+        self.slots = slots
+        """Shared by every camera's adapter: how many adaptation processes may run at once."""
         folder.mkdir(parents=True, exist_ok=True)
         self.site = folder / "site.pt"
-        self.collector = FrameCollector(folder / "frames", needed=cfg.frames, min_change=cfg.min_change)
+        self.pid_file = folder / "adapt.pid"
+        self._end_stale_child()
+        self.collector = FrameCollector(
+            folder / "frames", needed=cfg.frames, min_change=cfg.min_change, max_bytes=cfg.max_bytes
+        )
+        self.counting: CameraCounting | None = None
+        """The camera's auto lifecycle (set before ``start``); None outside ``model.detector: auto``."""
         self._stop = threading.Event()
         self._restart = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"adapt-{camera_id}", daemon=True)
@@ -123,7 +160,11 @@ class SiteAdapter:
         self._load: Callable[[Path], Any] | None = None
         self._swap: Callable[[Any], None] | None = None
         self._init_checksum = weights_checksum(init)
+        self._site_checksum: str | None = weights_checksum(self.site) if self.site.is_file() else None
+        self._retry = Backoff(cfg.retry_min_s, cfg.retry_max_s)
         self.status = self._restored_status()
+        if self.status.state != AdaptationState.ADAPTED:
+            self._site_checksum = None  # a site.pt of other starting weights is not built on
 
     # -- state on disk ----------------------------------------------------------------------------
     def _restored_status(self) -> AdaptationStatus:
@@ -133,14 +174,36 @@ class SiteAdapter:
         that failed or was cut by a stop is tried again)."""
         saved = self._read_status()
         runs = int(saved.get("runs", 0))
-        kept = {k: saved.get(k) for k in ("started_at", "finished_at", "before", "after")}
+        kept: dict[str, Any] = {k: saved.get(k) for k in ("started_at", "finished_at", "before", "after")}
         frames, now = self.collector.count, time.time()
-        if self.site.is_file() and adapted_from(self.site) == self._init_checksum:
+        if self._site_belongs(saved):
             return AdaptationStatus(AdaptationState.ADAPTED, frames, self.cfg.frames, now, **kept,
                                     weights=str(self.site), runs=max(runs, 1))  # fmt: skip
         if saved.get("state") == "rejected" and saved.get("init_sha256") == self._init_checksum:
             return AdaptationStatus(AdaptationState.REJECTED, frames, self.cfg.frames, now, **kept, runs=runs)
         return AdaptationStatus(AdaptationState.COLLECTING, frames, self.cfg.frames, now, runs=runs)
+
+    def _site_belongs(self, saved: dict[str, Any]) -> bool:
+        """Whether ``site.pt`` was adapted from the weights the camera starts from now: directly (its
+        metadata's ``init_sha256``) or through rounds the status recorded (``site_sha256``)."""
+        if not self.site.is_file():
+            return False
+        if adapted_from(self.site) == self._init_checksum:
+            return True
+        return saved.get("init_sha256") == self._init_checksum and saved.get(
+            "site_sha256"
+        ) == weights_checksum(self.site)
+
+    def _end_stale_child(self) -> None:
+        """End an adaptation child a killed daemon left running on this folder (its ``adapt.pid``)."""
+        pid = stale_child(self.pid_file, str(self.folder))
+        if pid is not None:
+            log.warning(
+                "camera %s: ending the adaptation process %d a previous run left", self.camera_id, pid
+            )
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+        self.pid_file.unlink(missing_ok=True)
 
     def _read_status(self) -> dict[str, Any]:
         try:
@@ -157,7 +220,8 @@ class SiteAdapter:
             "state": str(status.state), "frames": status.frames, "started_at": status.started_at,
             "finished_at": status.finished_at, "before": status.before, "after": status.after,
             "weights": status.weights, "error": status.error, "runs": status.runs,
-            "init_sha256": self._init_checksum,
+            "retries": status.retries, "next_try_at": status.next_try_at,
+            "init_sha256": self._init_checksum, "site_sha256": self._site_checksum,
         }  # fmt: skip
         partial = self.folder / "status.json.part"
         try:
@@ -178,11 +242,39 @@ class SiteAdapter:
             adapted = self.status.state == AdaptationState.ADAPTED and self.site.is_file()
             return self.site if adapted else self.init
         self._init_checksum = checksum
+        self._site_checksum = None
         self._restart.set()
         self._end_process()
         self._set(AdaptationStatus(AdaptationState.COLLECTING, self.collector.count, self.cfg.frames,
                                    time.time(), runs=self.status.runs))  # fmt: skip
         return self.init
+
+    def discard_site(self, reason: str) -> None:
+        """``site.pt`` does not load (corrupt): remove it and learn again from the starting weights."""
+        log.error("camera %s: adapted weights %s dropped: %s", self.camera_id, self.site, reason)
+        self.site.unlink(missing_ok=True)
+        self._site_checksum = None
+        self._set(AdaptationStatus(AdaptationState.COLLECTING, self.collector.count, self.cfg.frames,
+                                   time.time(), error=f"adapted weights dropped: {reason}"[:ERROR_CHARS],
+                                   runs=self.status.runs))  # fmt: skip
+        if self.counting is not None:
+            self.counting.forget(f"the adapted weights did not load: {reason}")
+
+    def relearn(self, reason: str = "") -> None:
+        """Collect fresh frames and adapt again from the weights the camera runs (after a drift)."""
+        self.collector.clear()
+        self._set(AdaptationStatus(AdaptationState.COLLECTING, 0, self.cfg.frames, time.time(),
+                                   runs=self.status.runs, error=None))  # fmt: skip
+        self._restart.set()
+        log.warning("camera %s: learning the camera again%s", self.camera_id, f": {reason}" if reason else "")
+
+    def on_drift(self, disagreeing: list[AuditFrame]) -> None:
+        """The lifecycle's drift: learn again (from the frames the camera shows from now on)."""
+        self.relearn(f"{len(disagreeing)} audited frames disagree with the teacher")
+
+    def _start_from(self) -> Path:
+        """The weights a round starts from: the best so far (``site.pt`` while it belongs), else ``init``."""
+        return self.site if self._site_checksum is not None and self.site.is_file() else self.init
 
     # -- thread -----------------------------------------------------------------------------------
     def start(
@@ -247,11 +339,23 @@ class SiteAdapter:
                               updated_at=time.time(), started_at=time.time(), error=None))  # fmt: skip
 
     def _adapt(self) -> None:
+        if self.slots is None:
+            self._run_child()
+            return
+        while not self.slots.acquire(timeout=1.0):  # another camera adapts: wait for its turn
+            if self._stop.is_set() or self._restart.is_set():
+                return
+        try:
+            self._run_child()
+        finally:
+            self.slots.release()
+
+    def _run_child(self) -> None:
         out = self.folder / "site-new.pt"
         work = self.folder / "work"
         shutil.rmtree(work, ignore_errors=True)
         out.unlink(missing_ok=True)
-        argv = self.command(self.collector.folder, self.init, out, work, self.cfg)
+        argv = self.command(self.collector.folder, self._start_from(), out, work, self.cfg)
         env = {**os.environ, "OMP_NUM_THREADS": str(self.cfg.threads)}
         log.warning("camera %s: adapting the weights to this camera (%d frames, %g min)",
                     self.camera_id, self.collector.count, self.cfg.minutes)  # fmt: skip
@@ -263,6 +367,8 @@ class SiteAdapter:
                 # the child starts single-threaded, so the threads it makes inherit its niceness
                 with contextlib.suppress(OSError):
                     os.setpriority(os.PRIO_PROCESS, self._process.pid, self.cfg.nice)
+                with contextlib.suppress(OSError):
+                    self.pid_file.write_text(str(self._process.pid))
                 stdout, _ = self._process.communicate()
                 code = self._process.returncode
         except OSError as err:
@@ -270,6 +376,7 @@ class SiteAdapter:
             return
         finally:
             self._process = None
+            self.pid_file.unlink(missing_ok=True)
             shutil.rmtree(work, ignore_errors=True)
         if self._stop.is_set() or self._restart.is_set():
             out.unlink(missing_ok=True)
@@ -280,15 +387,22 @@ class SiteAdapter:
         try:
             summary = json.loads(stdout.decode(errors="replace").strip().splitlines()[-1])
             before, after = dict(summary["before"]), dict(summary["after"])
+            agreement = Agreement(
+                float(after["ap50"]),
+                float(after.get("count_mae", "nan")),
+                int(summary.get("holdout_frames", 0)),
+            )
+            gain = float(after["ap50"]) - float(before["ap50"])
         except (ValueError, IndexError, KeyError, TypeError):
             self._finish(AdaptationState.FAILED, error="the adaptation printed no summary (see adapt.log)")
             return
-        gain = float(after["ap50"]) - float(before["ap50"])
-        if gain < self.cfg.min_gain:
+        proven = self.counting is not None and self.counting.passes(agreement)
+        if gain < self.cfg.min_gain and not proven:
             out.unlink(missing_ok=True)
             log.warning("camera %s: adapted weights not used: AP50 agreement %.3f -> %.3f (min gain %.3f)",
                         self.camera_id, before["ap50"], after["ap50"], self.cfg.min_gain)  # fmt: skip
             self._finish(AdaptationState.REJECTED, before=before, after=after)
+            self._next_round(agreement)
             return
         try:
             detector = self._load(out) if self._load is not None else None
@@ -297,11 +411,22 @@ class SiteAdapter:
             self._finish(AdaptationState.FAILED, error=f"the adapted weights do not load: {err}")
             return
         os.replace(out, self.site)
+        self._site_checksum = weights_checksum(self.site)
         if self._swap is not None and detector is not None:
             self._swap(detector)
         log.warning("camera %s: now runs its adapted weights: AP50 agreement %.3f -> %.3f",
                     self.camera_id, before["ap50"], after["ap50"])  # fmt: skip
+        if not self.cfg.keep_frames:
+            self.collector.clear()
         self._finish(AdaptationState.ADAPTED, before=before, after=after, weights=str(self.site))
+        self._next_round(agreement)
+
+    def _next_round(self, agreement: Agreement) -> None:
+        """Under auto: tell the lifecycle how the round went; short of the bar, learn on from fresh frames."""
+        if self.counting is None or self.counting.adapted(agreement):
+            return
+        self.collector.clear()
+        self._set(replace(self.status, state=AdaptationState.COLLECTING, frames=0, updated_at=time.time()))
 
     def _failure(self, code: int) -> str:
         try:
@@ -309,16 +434,36 @@ class SiteAdapter:
         except OSError:
             lines = []
         last = lines[-1] if lines else "no output"
+        if code < 0:
+            try:
+                how = f"killed by {signal.Signals(-code).name}"
+            except ValueError:
+                how = f"killed by signal {-code}"
+            return f"the adaptation was {how}: {last}"[:ERROR_CHARS]
         return f"the adaptation exited with {code}: {last}"[:ERROR_CHARS]
 
     def _finish(self, state: AdaptationState, **fields: Any) -> None:
-        if state == AdaptationState.FAILED:
-            log.error("camera %s: site adaptation failed: %s", self.camera_id, fields.get("error"))
         now = time.time()
+        if state == AdaptationState.FAILED:
+            retries = self.status.retries + 1
+            limit = self.cfg.max_retries
+            delay = self._retry.next()
+            fields.update(
+                retries=retries, next_try_at=None if limit is not None and retries > limit else now + delay
+            )
+            log.error("camera %s: site adaptation failed: %s (%s)", self.camera_id, fields.get("error"),
+                      "no more tries until a restart" if fields["next_try_at"] is None
+                      else f"trying again in {delay:.0f} s")  # fmt: skip
+        else:
+            self._retry.reset()
+            fields.update(retries=0, next_try_at=None)
         self._set(replace(self.status, state=state, updated_at=now, finished_at=now,
                           runs=self.status.runs + 1, **fields))  # fmt: skip
 
     def _wait_to_repeat(self) -> None:
+        if self.status.state == AdaptationState.FAILED:
+            self._wait_to_retry()
+            return
         if self.cfg.repeat_h <= 0:
             self._stop.wait(1.0)  # until stopped, or until new weights restart the adaptation
             return
@@ -327,6 +472,18 @@ class SiteAdapter:
             return
         self.collector.clear()
         self._set(replace(self.status, state=AdaptationState.COLLECTING, frames=0, updated_at=time.time()))
+
+    def _wait_to_retry(self) -> None:
+        """A failed adaptation: try it again at ``next_try_at`` from the frames on disk (collect them
+        first if they are gone); never when the tries ran out."""
+        due = self.status.next_try_at
+        if due is None:
+            self._stop.wait(1.0)
+            return
+        if self._stop.wait(min(1.0, max(0.0, due - time.time()))) or time.time() < due:
+            return
+        state = AdaptationState.ADAPTING if self.collector.full else AdaptationState.COLLECTING
+        self._set(replace(self.status, state=state, updated_at=time.time(), started_at=time.time()))
 
     def _end_process(self) -> None:
         process = self._process

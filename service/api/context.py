@@ -16,7 +16,7 @@ from service.api.mjpeg import JpegCache
 from service.api.slots import ClientSlots
 from service.config.model import HlsConfig, HttpConfig
 from service.hub import CameraHub, Hub
-from service.types import CameraId, CountSnapshot, HistoryReader
+from service.types import CameraId, CountingStatus, CountSnapshot, HistoryReader
 
 
 @dataclass
@@ -44,7 +44,9 @@ class ApiContext:
     started: float = field(default_factory=time.time)
     loop: asyncio.AbstractEventLoop | None = None
     stopping: asyncio.Event | None = None
-    count_bodies: dict[CameraId, tuple[CountSnapshot | None, bytes]] = field(default_factory=dict)
+    count_bodies: dict[CameraId, tuple[CountSnapshot | None, bytes, CountingStatus | None]] = field(
+        default_factory=dict
+    )
     """``GET .../count`` bodies, serialised once per new snapshot."""
     _video: dict[CameraId, VideoFanout] = field(default_factory=dict)
     _events: dict[CameraId, EventsFanout] = field(default_factory=dict)

@@ -14,7 +14,8 @@ from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metri
 from prometheus_client.registry import Collector
 
 from service.hub import Hub, Unsubscribe
-from service.types import AdaptationState, CameraState, CountSnapshot
+from service.known_good import failing_weights
+from service.types import AdaptationState, CameraState, CountingPhase, CountSnapshot
 
 LATENCY_BUCKETS = (0.01, 0.025, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 2.5, 5.0)
 
@@ -89,6 +90,22 @@ class _HubCollector(Collector):
             "AP50 agreement with the teacher on the held-back frames of the last adaptation.",
             labels=["camera", "weights"],
         )
+        counting_ap50 = GaugeMetricFamily(
+            "occupancy_counting_agreement_ap50",
+            "AP50 agreement of the camera's SARM weights with the teacher (held-back frames while learning, "
+            "the audits' rolling window once proven; absent before any).",
+            labels=["camera"],
+        )
+        counting_detector = GaugeMetricFamily(
+            "occupancy_counting_detector",
+            "1 for the detector that counts the camera now.",
+            labels=["camera", "detector"],
+        )
+        counting_phase = GaugeMetricFamily(
+            "occupancy_counting_phase",
+            "1 for the camera's counting phase (model.detector: auto).",
+            labels=["camera", "phase"],
+        )
         errors = CounterMetricFamily(
             "occupancy_hub_listener_errors",
             "Exceptions contained in hub listeners.",
@@ -111,8 +128,18 @@ class _HubCollector(Collector):
                 clients.add_metric([cid, kind], self.clients.now[(cid, kind)])
                 dropped.add_metric([cid, kind], self.clients.dropped[(cid, kind)])
             skips.add_metric([cid], self.clients.skips[cid])
-            for topic in (cam.counts, cam.status, cam.video):
+            for topic in (cam.counts, cam.status, cam.video, cam.counting):
                 errors.add_metric([cid, topic.name.split("/")[-1]], topic.listener_errors)
+            counting = cam.counting.latest
+            if counting is not None:
+                if counting.agreement.ap50 is not None:
+                    counting_ap50.add_metric([cid], counting.agreement.ap50)
+                for detector in ("teacher", "sarm"):
+                    counting_detector.add_metric(
+                        [cid, detector], 1.0 if counting.detector == detector else 0.0
+                    )
+                for phase in CountingPhase:
+                    counting_phase.add_metric([cid, phase.value], 1.0 if counting.phase == phase else 0.0)
             adapting = cam.adaptation
             if adapting is not None:
                 for a in AdaptationState:
@@ -121,19 +148,30 @@ class _HubCollector(Collector):
                     if figures is not None:
                         agreement.add_metric([cid, which], float(figures["ap50"]))
         yield from (fps, hz, count, smooth, state, *counters.values(), clients, skips, dropped, errors)
-        yield from (adaptation, agreement)
+        yield from (adaptation, agreement, counting_ap50, counting_detector, counting_phase)
         yield from self._daemon_families()
 
     def _daemon_families(self) -> Iterator[Metric]:
-        """Daemon-wide gauges: degraded parts and the Zenoh link (absent while Zenoh is off)."""
+        """Daemon-wide gauges: degraded parts, weights files that do not load, and the Zenoh link
+        (absent while Zenoh is off)."""
+        parts = dict(self.hub.degraded)
         degraded = GaugeMetricFamily(
             "occupancy_degraded",
             "1 for each part not working fully (health's degraded map).",
             labels=["part"],
         )
-        for part in sorted(dict(self.hub.degraded)):
+        for part in sorted(parts):
             degraded.add_metric([part], 1.0)
         yield degraded
+        weights = GaugeMetricFamily(
+            "occupancy_weights_failing",
+            "1 for each detector (model, or a camera id) whose configured weights file does not load: "
+            "it runs the weights it loaded before, or at start the file's last good copy.",
+            labels=["detector"],
+        )
+        for detector in failing_weights(parts):
+            weights.add_metric([detector], 1.0)
+        yield weights
         link = self.hub.zenoh_link
         if link is None:
             return

@@ -90,16 +90,49 @@ class VideoInfo(Model):
     mime: str = Field(description='MSE type, e.g. video/mp4; codecs="avc1.64001f".')
 
 
+class AgreementDoc(Model):
+    """SARM against the teacher on this camera (null figures before any frame was compared)."""
+
+    ap50: float | None = Field(description="AP at IoU 0.5 of SARM's boxes, the teacher's as the truth.")
+    count_error: float | None = Field(description="Mean absolute count difference per frame.")
+    frames: int = Field(description="Frames compared (held-back frames while learning, audits once proven).")
+
+
+class CountingDoc(Model):
+    """Which detector counts the camera and why (``model.detector: auto``: the lifecycle's phase)."""
+
+    detector: Literal["teacher", "sarm"] = Field(description="The detector whose boxes are counted now.")
+    phase: Literal["learning", "proven", "drifted"] = Field(
+        description="learning: the teacher counts while SARM learns the camera; proven: SARM counts, audited "
+        "by the teacher; drifted: the audits disagreed, the teacher counts and SARM learns again."
+    )
+    agreement: AgreementDoc
+    since: str | None = Field(description="ISO 8601 UTC time the phase began.")
+    reason: str = Field(description="One line: what counts and why.")
+
+
+_COUNTING = {
+    "detector": "sarm",
+    "phase": "proven",
+    "agreement": {"ap50": 0.93, "count_error": 0.2, "frames": 30},
+    "since": "2026-01-01T11:00:00.000Z",
+    "reason": "counting with SARM, 0.93 agreement with the teacher over the last 30 checks",
+}
+
+
 class CountDoc(Model):
     """The latest count of one camera; the fields are null before its first detection pass."""
 
-    model_config = example({"v": 1, "camera": "cam0", **_LATEST})
+    model_config = example({"v": 1, "camera": "cam0", **_LATEST, "counting": _COUNTING})
     v: SchemaVersion = 1
     camera: CameraId
     count: LatestCount
     smoothed: LatestSmoothed
     timestamp: ResultTime
     frame: ResultFrame
+    counting: CountingDoc | None = Field(
+        None, description="Which detector counts and why (null before start)."
+    )
 
 
 class CameraSummary(Model):
@@ -116,6 +149,7 @@ class CameraSummary(Model):
             **_LATEST,
             "video": _VIDEO,
             "tags": [],
+            "counting": _COUNTING,
         }
     )
     id: str = Field(description="Camera id (used in URLs).")
@@ -132,6 +166,9 @@ class CameraSummary(Model):
         description="The annotated stream's format (null until the encoder starts)."
     )
     tags: list[str] = Field(description="Free-form tags from the configuration.")
+    counting: CountingDoc | None = Field(
+        None, description="Which detector counts and why (null before start)."
+    )
 
 
 class DetectionDoc(Model):

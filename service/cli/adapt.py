@@ -39,7 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--holdout", type=float, default=0.2, help="share of frames held back for checking (0.2)"
     )
     parser.add_argument(
-        "--min-change", type=float, default=2.0, help="near-duplicate threshold, grey levels (2)"
+        "--min-change",
+        type=float,
+        default=2.0,
+        help="near-duplicate threshold, grey levels at a lit room's contrast (2)",
     )
     parser.add_argument("--threads", type=int, help="torch / ONNX Runtime threads (default: all cores)")
     parser.add_argument(
@@ -49,6 +52,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument("--json", action="store_true", help="print a JSON summary as the last stdout line")
+    parser.add_argument(
+        "--parent-pid", type=int, default=None, help="end when this process ends (the daemon's own children)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,6 +66,10 @@ def run(args: argparse.Namespace) -> int:
     from service.errors import UsageError
     from service.sources.redact import redact_url
 
+    if args.parent_pid is not None:
+        from service.adaptation.lifeline import die_with_parent
+
+        die_with_parent(args.parent_pid)
     out = Path(args.out)
     if out.suffix != ".pt":
         raise UsageError(f"--out {out}: expected a .pt weights file name")

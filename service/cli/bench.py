@@ -24,6 +24,10 @@ TARGETS: dict[str, tuple[str, str]] = {
         "service.bench.adaptation",
         "a daemon adapting a camera in the background: time to adapt, agreement, detection rate meanwhile",
     ),
+    "lifecycle": (
+        "service.bench.lifecycle",
+        "one camera's auto lifecycle on a looped image folder: time to count, to proven, counts against labels",
+    ),
     "video-out": (
         "service.bench.video_out",
         "glass-to-glass delay over RTSP and HLS; pipeline rates with RTSP and HLS clients",

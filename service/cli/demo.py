@@ -1,4 +1,5 @@
-"""``occupancy demo``: the daemon on the bundled sample clip (looped) with the bundled weights."""
+"""``occupancy demo``: the daemon on the bundled sample clip (looped) with the bundled weights, counting
+with SARM alone (the clip is rendered, SARM's own domain; no teacher, no learning)."""
 
 from __future__ import annotations
 
@@ -38,6 +39,9 @@ def run(args: argparse.Namespace) -> int:
         cameras=[CameraConfig(id=DEMO_CAMERA, name=DEMO_CAMERA_NAME, source=str(clip), loop=True)]
     )
     config = apply_overrides(config, http=args.http, data_dir=data_dir)
+    # the bundled clip is a render, SARM's own domain: it counts with SARM from the start (a real
+    # camera starts with the teacher and learns, model.detector auto)
+    config.model.detector = "sarm"
     if args.weights:
         config.model.weights = Path(args.weights)
     config.zenoh.enabled = not args.no_zenoh

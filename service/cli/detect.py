@@ -48,9 +48,11 @@ def add_detector_arguments(parser: argparse.ArgumentParser) -> None:
     """The options that choose and tune a detector (shared by ``detect`` and ``label``)."""
     parser.add_argument(
         "--detector",
-        choices=("sarm", "teacher"),
+        choices=("auto", "sarm", "teacher"),
         default="sarm",
-        help="sarm: the SARM rotated-YOLO weights (default); teacher: the COCO rotate-and-detect teacher",
+        help="sarm: the SARM rotated-YOLO weights (default); teacher: the COCO rotate-and-detect teacher; "
+        "auto: SARM when --weights is an adaptation whose held-back agreement with the teacher passes "
+        "model.auto's bar, else the teacher",
     )
     parser.add_argument(
         "--weights", help="SARM weights file (.pt or exported .onnx); default: the bundled weights"
@@ -83,23 +85,43 @@ def _draw(image: Any, boxes: Any, count: int) -> Any:
     """A copy of the BGR ``image`` with the ``[N, 5]`` ``boxes`` and the count drawn on it."""
     import cv2
     import numpy as np
+    import numpy.typing as npt
     import torch
 
     from models.boxes import box_corners
 
     out = image.copy()
     if len(boxes):
-        corners = box_corners(torch.from_numpy(np.asarray(boxes, dtype=np.float32))).numpy()
-        polys = [np.round(c).astype(np.int32) for c in corners]
+        corners: npt.NDArray[np.float32] = box_corners(
+            torch.from_numpy(np.asarray(boxes, dtype=np.float32))
+        ).numpy()
+        quads: npt.NDArray[np.int32] = np.round(corners).astype(np.int32)  # [N, 4, 2]
+        polys = list(quads)  # one [4, 2] int32 array a box
         thickness = max(2, round(max(image.shape[:2]) / 500))
         cv2.polylines(out, polys, isClosed=True, color=(0, 255, 0), thickness=thickness, lineType=cv2.LINE_AA)
-        for quad in polys:  # mark the head end (the first edge, top of the upright box)
-            cv2.line(out, tuple(quad[0]), tuple(quad[1]), (0, 0, 255), thickness, cv2.LINE_AA)
+        for quad in quads.tolist():  # mark the head end (the first edge, top of the upright box)
+            (x0, y0), (x1, y1) = quad[0], quad[1]
+            cv2.line(out, (x0, y0), (x1, y1), (0, 0, 255), thickness, cv2.LINE_AA)
     scale = max(image.shape[:2]) / 800
     cv2.putText(
         out, f"{count} people", (10, int(40 * scale)), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 255, 255), 2
     )
     return out
+
+
+def auto_choice(weights: str | None) -> str:
+    """``--detector auto``: ``"sarm"`` when ``weights`` is an adapted file that passed the default
+    ``model.auto`` bar on its held-back frames, else ``"teacher"`` (said on stderr)."""
+    from service.adaptation.site import held_back_agreement
+    from service.config.model import AutoConfig
+    from service.counting import passes
+
+    agreement = held_back_agreement(Path(weights)) if weights else None
+    if agreement is not None and passes(agreement, AutoConfig()):
+        return "sarm"
+    why = "no --weights" if not weights else f"{weights} has not passed the agreement bar on a camera"
+    print(f"--detector auto: counting with the teacher ({why})", file=sys.stderr)
+    return "teacher"
 
 
 def make_detector(args: argparse.Namespace) -> Any:
@@ -111,6 +133,8 @@ def make_detector(args: argparse.Namespace) -> Any:
         raise UsageError(f"--conf must be in [0, 1], got {args.conf}")
     if args.nms is not None and not 0.0 < args.nms <= 1.0:
         raise UsageError(f"--nms must be in (0, 1], got {args.nms}")
+    if args.detector == "auto":
+        args.detector = auto_choice(args.weights)
     if args.detector == "teacher":
         from models.teacher import load_teacher
 

@@ -41,7 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", metavar="DIR", help="writable folder for the history database")
     parser.add_argument("--weights", metavar="FILE", help="detector weights (default: the bundled ones)")
     parser.add_argument(
-        "--detector", choices=("sarm", "teacher"), help="sarm (default) or the COCO rotate-and-detect teacher"
+        "--detector",
+        choices=("auto", "sarm", "teacher"),
+        help="auto (default): the teacher counts each camera until SARM has learnt it; sarm or teacher only",
     )
 
 
@@ -88,12 +90,20 @@ def announce(daemon: Daemon) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from models.errors import ModelsError
     from service.app import Daemon, exit_if_lingering, run_until_signal
+    from service.errors import UsageError
 
     config = build_config(args)
     if not args.verbose:
         logging.getLogger().setLevel(config.log_level.upper())
     daemon = Daemon(config)
-    code = exit_if_lingering(daemon, run_until_signal(daemon, on_started=announce))
+    try:
+        code = run_until_signal(daemon, on_started=announce)
+    except (UsageError, ModelsError) as err:
+        # a detector pass still in native code would abort the interpreter's exit: say why, then go
+        exit_if_lingering(daemon, 2, last_line=f"occupancy serve: error: {err}")
+        raise
+    code = exit_if_lingering(daemon, code)
     sys.stdout.flush()
     return code

@@ -168,38 +168,72 @@ class TrackingConfig(Section):
 
 class AdaptationConfig(Section):
     """Site adaptation in the background: the daemon collects this camera's frames, runs
-    ``occupancy adapt`` on them in a low-priority process and switches the camera to the adapted
-    weights when they agree better with the teacher (``service.adaptation``)."""
+    ``occupancy adapt`` on them in a low-priority process and keeps the adapted weights when they
+    agree better with the teacher (``service.adaptation``). With ``model.detector: auto`` it is how a
+    camera learns: SARM counts there once the adapted weights pass ``model.auto``'s agreement bar."""
 
-    enabled: bool = Field(False, description="Adapt the SARM weights to this camera on its own frames.")
+    enabled: bool | None = Field(
+        None,
+        description="Adapt the SARM weights to this camera on its own frames; empty: on with "
+        "model.detector auto (the default), off with sarm and teacher. false turns learning off: an auto "
+        "camera then counts with the teacher.",
+    )
     frames: int = Field(
-        120, ge=4, le=2000, description="Distinct frames to collect before adapting (a fifth are held back)."
+        48, ge=4, le=2000, description="Distinct frames to collect before adapting (a fifth are held back)."
     )
     interval_s: float = Field(
-        30.0,
+        3.0,
         ge=0,
         le=3600,
-        description="Seconds between collected frames, so they spread over people, light and time of day.",
+        description="Seconds between collected frames, so they spread over people and movement.",
     )
     min_change: float = Field(
         2.0,
         ge=0,
         le=255,
-        description="A frame this close to the last one kept (mean grey levels) is skipped.",
+        description="A frame this close to the last one kept (mean grey levels at a lit room's contrast) is skipped.",
     )
-    minutes: float = Field(30.0, gt=0, le=1440, description="Fine-tuning budget in minutes.")
+    minutes: float = Field(8.0, gt=0, le=1440, description="Fine-tuning budget in minutes of one round.")
     threads: int = Field(1, ge=1, le=256, description="Threads of the adaptation process.")
     nice: int = Field(19, ge=0, le=19, description="Niceness of the adaptation process (19: only idle CPU).")
     min_gain: float = Field(
         0.02,
         ge=-1,
         le=1,
-        description="The adapted weights are used only when their AP50 agreement with the teacher on the "
+        description="The adapted weights replace the camera's when their AP50 agreement with the teacher on the "
         "held-back frames beats the starting weights' by at least this much.",
     )
     repeat_h: float = Field(
         0.0, ge=0, le=8760, description="Collect fresh frames and adapt again after this many hours; 0: once."
     )
+    retry_min_s: float = Field(
+        30.0,
+        gt=0,
+        le=86400,
+        description="First wait before a failed adaptation is tried again (doubles each time).",
+    )
+    retry_max_s: float = Field(
+        3600.0, gt=0, le=86400, description="Longest wait between tries of a failing adaptation."
+    )
+    max_retries: int | None = Field(
+        8,
+        ge=0,
+        description="Failed tries in a row after which the camera stops trying until a restart; empty: never.",
+    )
+    max_bytes: int = Field(
+        200_000_000,
+        ge=1_000_000,
+        description="Most bytes the collected frames may take on disk; collecting stops there.",
+    )
+    keep_frames: bool = Field(
+        False, description="Keep the collected frames after a successful adaptation (else they are deleted)."
+    )
+
+    @model_validator(mode="after")
+    def _retry_order(self) -> AdaptationConfig:
+        if self.retry_max_s < self.retry_min_s:
+            raise ValueError("retry_max_s must be at least retry_min_s")
+        return self
 
 
 CAMERA_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
@@ -244,7 +278,8 @@ class CameraConfig(Section):
     )
     adaptation: AdaptationConfig = Field(
         default_factory=lambda: AdaptationConfig(),
-        description="Site adaptation in the background on this camera's frames (off by default).",
+        description="Site adaptation in the background on this camera's frames (on by default with "
+        "model.detector auto).",
     )
     enabled: bool = Field(True, description="Set false to keep a camera in the file without running it.")
     open_timeout_s: float = Field(
@@ -257,10 +292,11 @@ class CameraConfig(Section):
         1.0, gt=0, le=60, description="First delay before reopening a failed source (doubles each try)."
     )
     reconnect_max_s: float = Field(
-        30.0,
+        5.0,
         gt=0,
         le=300,
-        description="Longest delay between reopening tries (jitter stays inside [min, max]).",
+        description="Longest delay between reopening tries (jitter stays inside [min, max]): a camera back "
+        "after an outage is reopened within about this long. Raise it for many cameras behind one slow link.",
     )
     max_failures: int | None = Field(
         None,
@@ -292,14 +328,63 @@ class CameraConfig(Section):
         return items
 
 
+class AutoConfig(Section):
+    """How ``model.detector: auto`` decides, per camera, whether SARM has learnt it (``service.counting``)."""
+
+    min_agreement: float = Field(
+        0.85,
+        gt=0,
+        le=1,
+        description="AP50 agreement with the teacher (held-back frames, then the audits) a camera's SARM "
+        "weights need to count there.",
+    )
+    max_count_error: float = Field(
+        0.5, ge=0, le=1000, description="Largest mean count difference to the teacher per frame for the same."
+    )
+    audit_interval_s: float = Field(
+        60.0,
+        gt=0,
+        le=86400,
+        description="Seconds between audits of a proven camera (the teacher checks one frame).",
+    )
+    audit_window: int = Field(
+        30, ge=2, le=10000, description="Audited frames the rolling agreement is measured over."
+    )
+    teacher_hz: float = Field(
+        0.5,
+        gt=0,
+        le=30,
+        description="Teacher passes per second per learning camera (the rest of the CPU goes to the "
+        "adaptation process; the tracker carries the boxes in between).",
+    )
+    min_brightness: float = Field(
+        80.0,
+        ge=0,
+        le=255,
+        description="An audit abstains on frames whose 90th-percentile grey level is under this (the teacher "
+        "is unreliable in the dark; SARM keeps counting).",
+    )
+    max_noise: float = Field(
+        4.0,
+        ge=0,
+        le=255,
+        description="An audit abstains on frames noisier than this (median absolute Laplacian, grey levels).",
+    )
+
+
 class ModelConfig(Section):
     """The detector."""
 
-    detector: Literal["sarm", "teacher"] = Field(
-        "sarm",
-        description="sarm: the SARM rotated-YOLO weights (fast, the default); teacher: the COCO-trained "
-        "rotate-and-detect teacher (more accurate on real cameras, about 1 pass per second on 2 cores; "
-        "the video stays at the camera's rate). weights, variant, input_size and backend are SARM's.",
+    detector: Literal["auto", "sarm", "teacher"] = Field(
+        "auto",
+        description="auto (the default): each camera counts with the teacher while SARM learns it in the "
+        "background, then with SARM once its adapted weights agree with the teacher (audited from then on); "
+        "sarm: the SARM rotated-YOLO weights only (fast); teacher: the COCO-trained rotate-and-detect teacher "
+        "only (about 1 pass per second on 2 cores; the video stays at the camera's rate). weights, variant, "
+        "input_size and backend are SARM's.",
+    )
+    auto: AutoConfig = Field(
+        default_factory=lambda: AutoConfig(), description="The auto detector's settings."
     )
     weights: Path | None = Field(None, description="Weights file; the bundled default when empty.")
     variant: str | None = Field(None, description="Network variant; taken from the weights file when empty.")
@@ -692,6 +777,13 @@ class DaemonConfig(Section):
     rtsp: RtspConfig = Field(default_factory=RtspConfig, description="RTSP output.")
     data_dir: Path = Field(Path("./occupancy-data"), description="Writable folder for the history database.")
     log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="Log verbosity.")
+    adaptation_slots: int = Field(
+        1,
+        ge=1,
+        le=64,
+        description="Adaptation processes that may run at once; the other cameras wait their turn (each "
+        "takes a core at niceness 19 for adaptation.minutes).",
+    )
     frame_path_nice: int = Field(
         5,
         ge=0,
@@ -709,6 +801,12 @@ class DaemonConfig(Section):
                 raise ValueError(f"camera id {cam.id!r} appears twice")
             seen.add(cam.id)
         return cameras
+
+    def adapts(self, camera: CameraConfig) -> bool:
+        """Whether ``camera`` adapts in the background: its ``adaptation.enabled``, or when empty
+        whether the detector is auto."""
+        enabled = camera.adaptation.enabled
+        return self.model.detector == "auto" if enabled is None else enabled
 
     @model_validator(mode="after")
     def _adaptation_needs_sarm(self) -> DaemonConfig:

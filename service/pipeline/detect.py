@@ -14,6 +14,7 @@ import numpy as np
 
 from models.track import Visit, box_colours
 from service.config.model import CameraConfig
+from service.counting import CameraCounting
 from service.hub import CameraHub
 from service.pipeline.count import MedianSmoother, inside_roi
 from service.pipeline.scoring import BatchDetector, Scoring, scoring_for
@@ -67,6 +68,15 @@ class CameraSlot:
     """Built at the first pass (it needs the frame size) when ``config.tracking.enabled``."""
     line_totals: dict[str, tuple[int, int]] = field(default_factory=dict)
     """Stored ``{line: (in, out)}`` totals the camera's lines start from (a restart keeps them)."""
+    counting: CameraCounting | None = None
+    """The camera's auto lifecycle (``model.detector: auto``): while it ``uses_teacher``, the teacher
+    worker counts it and the SARM worker leaves it alone; None: the SARM worker always counts it."""
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    """Held while a pass's result is published (two workers may hand over a camera between passes)."""
+
+    @property
+    def counts_with_teacher(self) -> bool:
+        return self.counting is not None and self.counting.uses_teacher
 
 
 SnapshotSink = Callable[[CountSnapshot], None]
@@ -102,10 +112,11 @@ class DetectWorker:
         max_batch: int = 8,
         wake: threading.Event | None = None,
         detectors: dict[str, BatchDetector] | None = None,
+        name: str = "detect",
     ) -> None:
         self.detectors: dict[str, BatchDetector] = {"": detector, **(detectors or {})}
         self.slots, self.sinks = slots, tuple(sinks)
-        missing = {slot.detector_key for slot in slots} - set(self.detectors)
+        missing = {self.key_of(slot) for slot in slots} - set(self.detectors)
         if missing:
             raise KeyError(f"no detector for {sorted(missing)}")
         self.scoring: dict[str, Scoring] = {k: self._scoring(k, d) for k, d in self.detectors.items()}
@@ -114,7 +125,7 @@ class DetectWorker:
         self.max_batch = max_batch
         self.wake = wake or threading.Event()
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="detect", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self.passes = 0
         self.errors = 0
         self.batch_sizes: list[int] = []
@@ -124,9 +135,25 @@ class DetectWorker:
         """The daemon-wide detector (key ``""``)."""
         return self.detectors[""]
 
+    def key_of(self, slot: CameraSlot) -> str:
+        """The key of the detector that counts ``slot`` on this worker."""
+        return slot.detector_key
+
+    def claims(self, slot: CameraSlot) -> bool:
+        """Whether this worker counts ``slot`` now (the SARM worker: every camera not counting with the teacher)."""
+        return not slot.counts_with_teacher
+
+    def interval_s(self, slot: CameraSlot) -> float:
+        """Least seconds between two of this worker's passes on ``slot`` (0: as fast as it can)."""
+        return slot.min_interval_s
+
+    def idle(self) -> bool:
+        """Work to do when no camera is due (the teacher worker's audits); whether it did any."""
+        return False
+
     def _scoring(self, key: str, detector: BatchDetector) -> Scoring:
         """How ``detector`` runs for the cameras of ``key``: its floor lowered if one of them tracks."""
-        tracking = any(s.config.tracking.enabled for s in self.slots if s.detector_key == key)
+        tracking = any(s.config.tracking.enabled for s in self.slots if self.key_of(s) == key)
         return scoring_for(detector, tracking=tracking)
 
     def swap(self, key: str, detector: BatchDetector) -> None:
@@ -155,6 +182,8 @@ class DetectWorker:
         ready: list[tuple[CameraSlot, Frame]] = []
         wait = 0.5
         for slot in self.slots:
+            if not self.claims(slot):
+                continue
             frame = slot.mailbox.peek()
             if frame is None or frame.index <= slot.last_index:
                 continue
@@ -162,7 +191,7 @@ class DetectWorker:
                 wait = min(wait, slot.next_due - now)
                 continue
             ready.append((slot, frame))
-        ready.sort(key=lambda item: item[1].arrival)
+        ready.sort(key=lambda item: (item[0].next_due, item[1].arrival))  # the longest waiting first
         return ready[: self.max_batch], wait
 
     def _run(self) -> None:
@@ -170,12 +199,13 @@ class DetectWorker:
             self.wake.clear()
             ready, wait = self._ready(time.monotonic())
             if not ready:
-                self.wake.wait(wait)
+                if not self.idle():
+                    self.wake.wait(wait)
                 continue
             scoring = self.scoring
             groups: dict[str, list[tuple[CameraSlot, Frame]]] = {}
             for item in ready:
-                groups.setdefault(item[0].detector_key, []).append(item)
+                groups.setdefault(self.key_of(item[0]), []).append(item)
             for key, group in groups.items():
                 try:
                     results = scoring[key].detector.detect_batch([frame.image for _, frame in group])
@@ -188,11 +218,17 @@ class DetectWorker:
                 self.batch_sizes = [*self.batch_sizes[-999:], len(group)]
                 for (slot, frame), result in zip(group, results, strict=True):
                     try:
-                        self._publish(slot, frame, result, scoring[key])
+                        with slot.lock:
+                            if frame.index > slot.last_index:  # the other worker may have been faster
+                                self._publish(slot, frame, result, scoring[key])
                     except Exception:
                         self.errors += 1
                         log.exception("camera %s: publishing a count failed (contained)", slot.config.id)
-        self._end_visits()
+        if self.ends_visits:
+            self._end_visits()
+
+    ends_visits = True
+    """Whether this worker ends the open zone visits when it stops (one worker of a pipeline does)."""
 
     def _end_visits(self) -> None:
         """On the way out (this thread, after the last pass): end each camera's open zone visits at
@@ -315,7 +351,8 @@ class DetectWorker:
         smoothed = slot.smoother.add(count)
         now = time.monotonic()
         slot.last_index = frame.index
-        slot.next_due = now + slot.min_interval_s if slot.min_interval_s else 0.0
+        interval = self.interval_s(slot)
+        slot.next_due = now + interval if interval else 0.0
         slot.cam.detect_rate.tick(now)
         trails = self._trails(slot, shown_ids) if step is not None else ()
         slot.overlay = Overlay(shown, counted, count, frame.index, smoothed,

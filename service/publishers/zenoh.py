@@ -51,6 +51,7 @@ peer), ``hub.degraded["zenoh"]`` says why (health).
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import logging
 import threading
@@ -62,7 +63,7 @@ import zenoh
 
 from clients.wire import encode_video_attachment
 from service.config.model import ZenohConfig
-from service.hub import Hub, Unsubscribe
+from service.hub import CameraHub, Hub, Unsubscribe
 from service.publishers.buffers import DropOldest, LatestMailbox
 from service.publishers.zenoh_session import KeptSession, SessionKeeper, session_config
 from service.publishers.zenoh_wire import (
@@ -76,6 +77,7 @@ from service.store.events import line_history_document, zone_history_document
 from service.types import (
     CameraId,
     CameraStatus,
+    CountingStatus,
     CountSnapshot,
     HistoryReader,
     VideoSample,
@@ -165,6 +167,7 @@ class ZenohPublisher(KeptSession):
         for cam in self.hub.cameras():
             self._unsubscribe.append(cam.counts.subscribe(self._on_count, replay_latest=True))
             self._unsubscribe.append(cam.status.subscribe(self._status.put, replay_latest=True))
+            self._unsubscribe.append(cam.counting.subscribe(functools.partial(self._on_counting, cam)))
             if self.config.publish_video:
                 self._unsubscribe.append(cam.video.subscribe(self._video.put))
         for name, target in (
@@ -296,7 +299,7 @@ class ZenohPublisher(KeptSession):
                 next_heartbeat = now + self.republish_s if self.republish_s > 0 else float("inf")
                 self._queue_latest()
             for status in self._status.take_all():
-                if self._put("status", status.camera, _json(status.to_json())):
+                if self._put("status", status.camera, _json(self._status_doc(status))):
                     self._counters["status_published"] += 1
             for (kind, camera), snapshot in self._state.take_all():
                 if kind == "count":
@@ -306,6 +309,21 @@ class ZenohPublisher(KeptSession):
                     self._put_analytics(camera, snapshot)
                 elif self._put("detections", camera, _json(snapshot.detections_json())):
                     self._counters["detections_published"] += 1
+
+    def _on_counting(self, cam: CameraHub, _counting: CountingStatus) -> None:
+        """The camera's counting changed: its status goes out again with the new ``counting``."""
+        status = cam.status.latest
+        if status is not None:
+            self._status.put(status)
+
+    def _status_doc(self, status: CameraStatus) -> dict[str, object]:
+        """``CameraStatus.to_json()`` with the camera's ``counting`` object (as the HTTP API shows it)."""
+        doc = status.to_json()
+        cam = self.hub.get(status.camera)
+        counting = cam.counting.latest if cam is not None else None
+        if counting is not None:
+            doc["counting"] = counting.to_json()
+        return doc
 
     def _put_analytics(self, camera: CameraId, snapshot: CountSnapshot) -> None:
         """Each zone's and line's figures on its own key (``zones/{zone}/count``, ``lines/{line}``)."""

@@ -127,8 +127,10 @@ class Daemons:
         zenoh_connect: list[str] | None = None,
         detect_hz: float | None = 6.0,
         analytics: dict[str, dict[str, Any]] | None = None,
+        detector: str = "sarm",
     ) -> Any:
-        """``analytics`` maps a camera id to extra camera settings (its ``zones`` and ``lines``)."""
+        """``analytics`` maps a camera id to extra camera settings (its ``zones`` and ``lines``);
+        ``detector`` is ``model.detector`` (``sarm``: the auto lifecycle has tests of its own)."""
         from service.app import Daemon
         from service.config.model import CameraConfig, DaemonConfig
 
@@ -143,6 +145,7 @@ class Daemons:
             data_dir=self.data_dir,
         )
         config.model.weights = self.weights
+        config.model.detector = detector  # type: ignore[assignment]
         config.model.detect_hz = detect_hz
         config.model.smoothing_window = 3
         config.video.gop = 15

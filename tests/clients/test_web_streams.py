@@ -44,6 +44,7 @@ def rtsp_daemon(
         data_dir=tmp_path_factory.mktemp("data"),
     )
     config.model.weights = scene_weights
+    config.model.detector = "sarm"  # the auto lifecycle has tests of its own
     config.video.gop = 15
     config.zenoh.enabled = False
     config.http.port = 0

@@ -82,7 +82,7 @@ def write_config(tmp_path: Path, video: Path, truth: dict[str, Any]) -> Path:
         "http": {"host": "127.0.0.1", "port": 0},
         "zenoh": {"enabled": False},
         "store": {"flush_interval_s": 0.2},
-        "model": {"threads": 1},
+        "model": {"detector": "sarm", "threads": 1},
     }
     path = tmp_path / "daemon.yaml"
     path.write_text(json.dumps(config))  # JSON is YAML

@@ -41,6 +41,7 @@ def test_daemon_swaps_weights_while_streaming(tmp_path: Path) -> None:
         data_dir=tmp_path / "data",
     )
     config.model.weights = live
+    config.model.detector = "sarm"  # the auto lifecycle has tests of its own
     config.zenoh.enabled = False
     config.http.enabled = False
     with Daemon(config) as daemon:

@@ -38,6 +38,7 @@ def make_config(tmp_path: Path, source: str, *, token: str | None = TOKEN, loop:
         data_dir=tmp_path / "data",
     )
     config.model.weights = dm.make_constant_weights(tmp_path / "constant.pt")
+    config.model.detector = "sarm"  # the auto lifecycle has tests of its own
     config.zenoh.enabled = False
     config.store.enabled = False
     config.http.port = 0

@@ -35,7 +35,15 @@ class Served:
         self.log = tmp_path / "daemon.log"
         self._log_fh = open(self.log, "w")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "service", "-v", "serve", *args],
+            [
+                sys.executable,
+                "-m",
+                "service",
+                "-v",
+                "serve",
+                *args,
+                *([] if "--detector" in args else ["--detector", "sarm"]),
+            ],
             cwd=REPO,
             stdout=subprocess.PIPE,
             stderr=self._log_fh,
@@ -94,6 +102,7 @@ cameras:
     loop: true
 {extra}
 model:
+  detector: sarm
   weights: {weights}
 store:
   flush_interval_s: {flush}

@@ -44,6 +44,7 @@ def _config(tmp_path: Path, init: Path, **adaptation: object) -> DaemonConfig:
     )
     config = DaemonConfig(cameras=[camera], data_dir=tmp_path / "data")
     config.model.weights = init
+    config.model.detector = "sarm"  # the auto lifecycle has tests of its own
     config.zenoh.enabled = False
     config.http.port = 0
     return config
@@ -107,6 +108,7 @@ def test_a_camera_without_adaptation_answers_404_with_a_reason(tmp_path: Path) -
         cameras=[CameraConfig(id="cam0", source=str(clip), loop=True)], data_dir=tmp_path / "d"
     )
     config.model.weights = dm.make_tiny_weights(tmp_path / "tiny.pt")
+    config.model.detector = "sarm"  # the auto lifecycle has tests of its own
     config.zenoh.enabled = False
     config.http.port = 0
     with Daemon(config) as daemon:

@@ -46,6 +46,7 @@ def make_config(media: dict[str, Path], tmp_path: Path, endpoint: str) -> Daemon
         cameras=[CameraConfig(id="cam0", source=str(media["clip"]), loop=True)], data_dir=tmp_path / "data"
     )
     config.model.weights = media["weights"]
+    config.model.detector = "sarm"  # the auto lifecycle has tests of its own
     config.model.detect_hz = 4
     config.zenoh.mode = "client"
     config.zenoh.connect = [endpoint]

@@ -31,7 +31,7 @@ def daemon_config(path: Path, cam: str, clip: Path, weights: Path, endpoint: str
         json.dumps(  # JSON is YAML
             {
                 "cameras": [{"id": cam, "source": str(clip), "loop": True}],
-                "model": {"weights": str(weights), "detect_hz": 4, "threads": 1},
+                "model": {"detector": "sarm", "weights": str(weights), "detect_hz": 4, "threads": 1},
                 "video": {"max_side": 320},
                 "zenoh": {"mode": "client", "connect": [endpoint], "publish_video": False},
                 "http": {"host": "127.0.0.1", "port": 0},

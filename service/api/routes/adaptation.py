@@ -43,6 +43,11 @@ class AdaptationDoc(BaseModel):
     weights: str | None = Field(description="The adapted weights file the camera runs (state adapted).")
     error: str | None = Field(description="Why the last adaptation failed (state failed).")
     runs: int = Field(description="Adaptation processes finished for this camera.")
+    retries: int = Field(0, description="Failed tries in a row (0 after one that did not fail).")
+    next_try_at: str | None = Field(
+        None,
+        description="ISO 8601 UTC time a failed adaptation is tried again (null: not failed, or no more tries).",
+    )
 
 
 @router.get(

@@ -13,6 +13,7 @@ from service.api.deps import Camera, Context
 from service.api.schemas import (
     CameraSummary,
     CountDoc,
+    CountingDoc,
     DetectionDoc,
     DetectionsDoc,
     VideoInfo,
@@ -52,7 +53,14 @@ def summary(cam: CameraHub) -> CameraSummary:
         frame=snap.frame if snap else None,
         video=video_info(cam),
         tags=list(cam.info.tags),
+        counting=counting_doc(cam),
     )
+
+
+def counting_doc(cam: CameraHub) -> CountingDoc | None:
+    """The camera's ``counting`` object (None before the daemon published one)."""
+    status = cam.counting.latest
+    return None if status is None else CountingDoc.model_validate(status.to_json())
 
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -87,14 +95,15 @@ async def get_count(cam: Camera, ctx: Context) -> Response:
 
 def count_body(ctx: ApiContext, cam: CameraHub) -> bytes:
     """The count document as JSON bytes, serialised once per new snapshot (dashboards poll this)."""
-    snap = cam.counts.latest
+    snap, counting = cam.counts.latest, cam.counting.latest
     cached = ctx.count_bodies.get(cam.info.id)
-    if cached is not None and cached[0] is snap:
+    if cached is not None and cached[0] is snap and cached[2] is counting:
         return cached[1]
     if snap is None:
         doc = CountDoc(
-            v=SCHEMA_VERSION, camera=cam.info.id, count=None, smoothed=None, timestamp=None, frame=None
-        )
+            v=SCHEMA_VERSION, camera=cam.info.id, count=None, smoothed=None, timestamp=None, frame=None,
+            counting=counting_doc(cam),
+        )  # fmt: skip
     else:
         doc = CountDoc(
             v=SCHEMA_VERSION,
@@ -103,9 +112,10 @@ def count_body(ctx: ApiContext, cam: CameraHub) -> bytes:
             smoothed=snap.smoothed,
             timestamp=iso_utc(snap.timestamp),
             frame=snap.frame,
+            counting=counting_doc(cam),
         )
     body = doc.model_dump_json().encode()
-    ctx.count_bodies[cam.info.id] = (snap, body)
+    ctx.count_bodies[cam.info.id] = (snap, body, counting)
     return body
 
 

@@ -32,6 +32,7 @@ def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
         cameras=[CameraConfig(id="cam0", source=str(clip), loop=True)], data_dir=tmp / "data"
     )
     config.model.weights = weights
+    config.model.detector = "sarm"  # the auto lifecycle has tests of its own
     config.http.port = 0
     config.zenoh.enabled = False
     config.store.flush_interval_s = 0.2

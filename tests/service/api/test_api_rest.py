@@ -36,7 +36,8 @@ def test_api_count_and_detections_follow_the_hub(live: Live) -> None:
         dets = http.get("/api/v1/cameras/cam0/detections").json()
         time.sleep(0.3)
         later = http.get("/api/v1/cameras/cam0/count").json()
-    assert set(count) == {"v", "camera", "count", "smoothed", "timestamp", "frame"}
+    assert set(count) == {"v", "camera", "count", "smoothed", "timestamp", "frame", "counting"}
+    assert count["counting"] is None  # a bare hub: no daemon said which detector counts
     assert count["camera"] == "cam0" and count["timestamp"].endswith("Z") and count["count"] >= 1
     assert later["frame"] > count["frame"]
     assert dets["count"] == len(dets["detections"]) and len(dets["detections"][0]["bbox"]) == 5

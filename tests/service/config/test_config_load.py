@@ -67,6 +67,26 @@ def test_empty_file_gives_defaults() -> None:
             "cameras:\n  - id: a\n    source: y\n    adaptation:\n      frames: 2\n",
             "f.yaml:5:15: cameras[0].adaptation.frames: Input should be greater than or equal to 4",
         ),
+        (
+            "model:\n  auto:\n    min_agreement: 1.5\n",
+            "f.yaml:3:20: model.auto.min_agreement: Input should be less than or equal to 1",
+        ),
+        (
+            "model:\n  auto:\n    min_agreement: 0\n",
+            "f.yaml:3:20: model.auto.min_agreement: Input should be greater than 0",
+        ),
+        (
+            "model:\n  auto:\n    audit_interval_s: -5\n",
+            "f.yaml:3:23: model.auto.audit_interval_s: Input should be greater than 0",
+        ),
+        (
+            "model:\n  detector: automatic\n",
+            "f.yaml:2:13: model.detector: Input should be 'auto', 'sarm' or 'teacher'",
+        ),
+        (
+            "cameras:\n  - id: a\n    source: y\n    adaptation:\n      retry_min_s: 60\n      retry_max_s: 10\n",
+            "f.yaml:4:5: cameras[0].adaptation: Value error, retry_max_s must be at least retry_min_s",
+        ),
         ("x: [\n", "f.yaml:2:1: invalid YAML"),
         ("- 1\n", "f.yaml:1:1: the file must be a mapping"),
     ],

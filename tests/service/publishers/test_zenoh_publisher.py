@@ -171,3 +171,46 @@ def test_history_queryable_without_store_says_so() -> None:
             assert json.loads(replies[0].err.payload.to_bytes())["error"] == "history_unavailable"
         finally:
             querier.close()
+
+
+def test_status_carries_the_counting_object_and_goes_out_again_when_it_changes() -> None:
+    from service.types import Agreement, CountingPhase, CountingStatus
+
+    port = free_port()
+    hub = make_hub("cam0")
+    cfg = ZenohConfig(mode="peer", listen=[f"tcp/127.0.0.1:{port}"])
+    learning = CountingStatus(
+        "teacher", CountingPhase.LEARNING, Agreement(), 1_767_268_800.0, "learning this camera"
+    )
+    proven = CountingStatus(
+        "sarm", CountingPhase.PROVEN, Agreement(0.93, 0.2, 30), 1_767_268_900.0, "counting with SARM"
+    )
+    cam = hub.get("cam0")
+    assert cam is not None
+    cam.counting.publish(learning)
+    with (
+        ZenohPublisher(hub, cfg) as pub,
+        subscribed("occupancy/*/status", mode="peer", connect=[f"tcp/127.0.0.1:{port}"]) as got,
+    ):
+        assert wait_until(lambda: pub.connected, 10)
+        time.sleep(0.3)  # the subscription reaches the publisher's side
+        cam.status.publish(CameraStatus("cam0", CameraState.STREAMING, 1_767_268_801.0, "ok"))
+        assert got.wait_for(
+            lambda: any(d["state"] == "streaming" and d.get("counting") for d in got.json_on("/status")), 10
+        )
+        cam.counting.publish(proven)
+        assert got.wait_for(
+            lambda: any((d.get("counting") or {}).get("phase") == "proven" for d in got.json_on("/status")),
+            10,
+        )
+    docs = got.json_on("/status")
+    first = next(d for d in docs if d["state"] == "streaming")
+    assert first["counting"]["detector"] == "teacher"
+    assert first["counting"]["phase"] == "learning" and first["counting"]["agreement"] == {
+        "ap50": None,
+        "count_error": None,
+        "frames": 0,
+    }
+    last = docs[-1]
+    assert last["state"] == "streaming" and last["counting"]["detector"] == "sarm"
+    assert last["counting"]["agreement"] == {"ap50": 0.93, "count_error": 0.2, "frames": 30}
