@@ -8,8 +8,9 @@ the hand-labelled frames (``--labels`` CEPDOF files whose image file names match
 count is compared with the truth. ``--darken`` plays darkened copies of the frames instead
 (``models.teacher.measure.darken``; written to a temporary folder, never into the project).
 
-Prints (``--json``: one object): seconds to the first count, to the first count within 1 of the
-truth, to ``proven``; per detector (teacher, SARM), the labelled counts seen, their mean absolute
+Prints (``--json``: one object): seconds to the first count, to the first count of a labelled frame
+(when the passes fall on one depends on how they line up with the loop), to the first count within 1
+of the truth, to ``proven``; per detector (teacher, SARM), the labelled counts seen, their mean absolute
 error and the share within 1; the agreement figures (with several cameras: those per camera, and
 when the last became proven); and ``--plot PNG`` draws the phases over time with the counts against
 the truth and each round's agreement against the bar, a row per camera (the README's lifecycle
@@ -206,6 +207,7 @@ def summary(samples: list[Sample]) -> dict[str, Any]:
     last = samples[-1] if samples else None
     return {
         "first_count_s": first(lambda s: s.count is not None),
+        "first_labelled_count_s": first(lambda s: s.truth is not None and s.count is not None),
         "first_within_1_s": first(
             lambda s: s.truth is not None and s.count is not None and abs(s.count - s.truth) <= 1
         ),

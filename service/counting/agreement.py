@@ -7,9 +7,11 @@ threshold are ignored (neither a miss nor a false box), exactly as ``occupancy a
 held-back frames whose agreement proves a camera. The count error is the mean absolute difference of
 the two counts per frame, each at its own counting threshold.
 
-The teacher is not always the better detector: on real frames made dark and noisy it falls from AP50
-0.96 to 0.48 while an adapted SARM keeps 0.66 (docs/MODEL.md). So an audit abstains on frames where
-the teacher is unreliable (``teacher_unreliable``): too dark (90th-percentile grey level of a small
+The teacher is not always the better detector: on real frames made dark and noisy the plain teacher
+fell from AP50 0.96 to 0.48 while an adapted SARM kept 0.66 (issue 27's camera). Its low-light input
+(``models.teacher.lowlight``) keeps it at 0.82-0.85 on the darkened office and sparse rooms, still
+under its lit 0.88-0.90, so an audit stays on the safe side and abstains on frames where the teacher
+is unreliable (``teacher_unreliable``): too dark (90th-percentile grey level of a small
 grey copy under ``min_brightness``; measured: real frames 147-169, the same frames darkened 32-37) or
 too noisy (median absolute Laplacian over ``max_noise`` grey levels; measured: 0-2 normal, 6-8 dark).
 """

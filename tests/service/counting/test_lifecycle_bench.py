@@ -38,6 +38,7 @@ def run_of(camera: str, proven_at: int, *, truth: int = 6) -> list[Sample]:
 def test_the_summary_times_the_first_count_the_first_good_count_and_proven() -> None:
     result = summary(run_of("cam0", 10))
     assert result["first_count_s"] == 1.0
+    assert result["first_labelled_count_s"] == 1.0
     assert result["first_within_1_s"] == 3.0  # t=1 is unlabelled, t=3 the first labelled count of 6
     assert result["proven_s"] == 10.0
     assert result["final_phase"] == "proven" and result["final_agreement_ap50"] == 0.9
