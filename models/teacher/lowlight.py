@@ -29,12 +29,17 @@ PROBE_SIDE = 128
 """Side of the small copy the brightness is read from."""
 
 
+def brightness(frame_bgr: np.ndarray, percentile: float) -> float:
+    """The ``percentile`` grey level (0-255) of a ``[H, W, 3]`` uint8 BGR frame, read from a
+    ``PROBE_SIDE`` x ``PROBE_SIDE`` copy."""
+    small = cv2.resize(frame_bgr, (PROBE_SIDE, PROBE_SIDE), interpolation=cv2.INTER_AREA)
+    return float(np.percentile(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), percentile))
+
+
 def low_light_gain(frame_bgr: np.ndarray) -> float:
     """The gain that brings a ``[H, W, 3]`` uint8 BGR frame's 99th grey percentile to ``TARGET_P99``
-    (at most ``MAX_GAIN``), read from a ``PROBE_SIDE`` copy."""
-    small = cv2.resize(frame_bgr, (PROBE_SIDE, PROBE_SIDE), interpolation=cv2.INTER_AREA)
-    p99 = float(np.percentile(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), 99))
-    return min(TARGET_P99 / max(p99, 1.0), MAX_GAIN)
+    (at most ``MAX_GAIN``)."""
+    return min(TARGET_P99 / max(brightness(frame_bgr, 99), 1.0), MAX_GAIN)
 
 
 def brighten_dim(frame_bgr: np.ndarray) -> np.ndarray:

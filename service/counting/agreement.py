@@ -26,10 +26,8 @@ import numpy as np
 
 from models.data.formats import Dataset, DetectionRecord, GroundTruth, ImageRecord
 from models.eval import evaluate
+from models.teacher.lowlight import brightness
 from service.types import Agreement
-
-GATE_SIDE = 128
-"""Side in pixels of the grey copy the brightness is read from."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,11 +111,10 @@ def window_agreement(
 
 def teacher_unreliable(image: np.ndarray, *, min_brightness: float, max_noise: float) -> str | None:
     """Why the teacher cannot be trusted on ``image`` (``[H, W, 3]`` uint8 BGR), or None when it can."""
+    level = brightness(image, 90)
+    if level < min_brightness:
+        return f"too dark for the teacher (brightness {level:.0f} < {min_brightness:g})"
     grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    small = cv2.resize(grey, (GATE_SIDE, GATE_SIDE), interpolation=cv2.INTER_AREA)
-    brightness = float(np.percentile(small, 90))
-    if brightness < min_brightness:
-        return f"too dark for the teacher (brightness {brightness:.0f} < {min_brightness:g})"
     noise = float(np.median(np.abs(cv2.Laplacian(grey, cv2.CV_16S))))
     if noise > max_noise:
         return f"too noisy for the teacher (noise {noise:.1f} > {max_noise:g})"

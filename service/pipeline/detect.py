@@ -103,6 +103,9 @@ class DetectWorker:
     When the worker stops, the zone visits still open end and go to the sinks (:meth:`_end_visits`).
     """
 
+    ends_visits = True
+    """Whether this worker ends the open zone visits when it stops (one worker of a pipeline does)."""
+
     def __init__(
         self,
         detector: BatchDetector,
@@ -226,9 +229,6 @@ class DetectWorker:
                         log.exception("camera %s: publishing a count failed (contained)", slot.config.id)
         if self.ends_visits:
             self._end_visits()
-
-    ends_visits = True
-    """Whether this worker ends the open zone visits when it stops (one worker of a pipeline does)."""
 
     def _end_visits(self) -> None:
         """On the way out (this thread, after the last pass): end each camera's open zone visits at

@@ -98,7 +98,8 @@ def test_a_camera_learns_with_the_teacher_is_proven_and_stays_proven_after_a_res
         cam = daemon.hub.get("cam0")
         assert cam is not None and daemon.pipeline is not None and daemon.pipeline.teacher is not None
         first = counting_doc(daemon)
-        assert first["detector"] == "teacher" and first["phase"] in {"learning", "proven"}
+        # learning counts with the teacher; a tiny camera may already be proven by the first request
+        assert (first["phase"], first["detector"]) in {("learning", "teacher"), ("proven", "sarm")}, first
         assert wait_until(
             lambda: cam.counting.latest is not None and cam.counting.latest.phase is CountingPhase.PROVEN, 120
         )

@@ -52,7 +52,7 @@ def test_on_real_frames_made_dark_the_teacher_finds_more_people_with_its_low_lig
     from models.teacher.teacher import TeacherConfig
 
     office = [f for f in real_frames(real_dir) if "office" in f.groups]
-    assert office, "the office frames are part of ../shared/data/real"
+    assert office, f"{real_dir}: the office frames are missing from the real-frames folder"
     scores = {}
     for low_light in (False, True):
         _, detect, conf = _teacher_row("teacher", replace(TeacherConfig(), low_light=low_light))
