@@ -9,7 +9,11 @@ each group of frames: ``sparse`` (the meeting room and office frame 10), ``crowd
 ``office`` (office frames 6, 10 and 14, the camera ``occupancy adapt`` is measured on: its
 adaptation runs leave frames 6-14 out). ``--sweep`` also tries the teacher's parameters one at a time.
 ``--dark`` darkens every frame in a fixed, seeded way first (``darken``), to check low-light
-robustness on real frames.
+robustness on real frames. ``--config JSON`` sets other ``TeacherConfig`` fields (``'{"window_width":
+0.75}'``). ``--phases N`` scores the teacher N times with its sector windows turned by ``k / N`` of
+their spacing (and, with ``--dark``, darkened with seed ``k``), ``k = 0 .. N-1``, and prints the
+means: with so few labelled people, turning the same windows by a few degrees moves AP50 by 0.02-0.04,
+more than most of the differences between settings.
 """
 
 from __future__ import annotations
@@ -80,6 +84,7 @@ def measure(
     conf: float,
     repeat: int = 1,
     dark: bool = False,
+    dark_seed: int = 0,
 ) -> dict[str, dict[str, float]]:
     """Per group of ``GROUPS`` with frames: ``ap50``, ``ap``, ``count_mae`` at ``conf``, ``seconds``.
 
@@ -100,7 +105,7 @@ def measure(
             if image is None:
                 raise SystemExit(f"{frame.image}: cannot read the image")
             if dark:
-                image = darken(image)
+                image = darken(image, dark_seed)
             image_id = gt.images[0].id
             for _ in range(repeat):
                 start = time.perf_counter()
@@ -142,6 +147,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--no-low-light", action="store_true", help="the teacher without its dim-frame brightening"
     )
+    parser.add_argument(
+        "--config", type=json.loads, default={}, metavar="JSON", help="other TeacherConfig fields"
+    )
+    parser.add_argument(
+        "--phases", type=int, default=1, help="mean over N turns of the teacher's windows (and dark seeds)"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object per row")
     parser.add_argument(
         "--only", metavar="TEXT", help="only the frames whose path contains TEXT (e.g. office)"
@@ -150,13 +161,23 @@ def main(argv: list[str] | None = None) -> None:
     frames = [f for f in real_frames(args.real) if args.only is None or args.only in str(f.image)]
     if not frames:
         raise SystemExit(f"{args.real}: no labelled real frames there (it needs ../shared/data/real)")
+    if args.phases < 1:
+        raise SystemExit(f"--phases must be at least 1, got {args.phases}")
 
     from models.detector import load_detector
 
     rows: list[tuple[str, Any, float]] = []
     for name in args.detector:
         if name == "teacher":
-            rows.append(_teacher_row("teacher", TeacherConfig(low_light=not args.no_low_light)))
+            config = replace(TeacherConfig(low_light=not args.no_low_light), **args.config)
+            label = "teacher" + "".join(f" {k}={v}" for k, v in args.config.items())
+            if args.phases > 1:
+                result = phase_mean(config, frames, args.phases, dark=args.dark, repeat=args.repeat)
+                _print_row(
+                    f"{label} (mean of {args.phases} phases)", config.conf_threshold, result, args.json
+                )
+            else:
+                rows.append(_teacher_row(label, config))
             if args.sweep:
                 rows += _sweep()
         else:
@@ -166,15 +187,37 @@ def main(argv: list[str] | None = None) -> None:
             rows.append((f"sarm {sarm.meta.variant} @{sarm.input_size}", sarm.detect, conf))
     for label, detect, conf in rows:
         result = measure(detect, frames, conf=conf, repeat=args.repeat, dark=args.dark)
-        if args.json:
-            print(json.dumps({"detector": label, "conf": conf, **result}))
-            continue
-        cells = [
-            f"{kind} ({r['frames']:.0f}): AP50 {r['ap50']:.3f} AP {r['ap']:.3f} count MAE {r['count_mae']:.2f} "
-            f"(bias {r['count_bias']:+.2f}) {r['seconds']:.2f} s"
-            for kind, r in result.items()
-        ]
-        print(f"{label} conf {conf:.2f} | " + " | ".join(cells), flush=True)
+        _print_row(label, conf, result, args.json)
+
+
+def _print_row(label: str, conf: float, result: dict[str, dict[str, float]], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps({"detector": label, "conf": conf, **result}), flush=True)
+        return
+    cells = [
+        f"{kind} ({r['frames']:.0f}): AP50 {r['ap50']:.3f} AP {r['ap']:.3f} count MAE {r['count_mae']:.2f} "
+        f"(bias {r['count_bias']:+.2f}) {r['seconds']:.2f} s"
+        for kind, r in result.items()
+    ]
+    print(f"{label} conf {conf:.2f} | " + " | ".join(cells), flush=True)
+
+
+def phase_mean(
+    config: TeacherConfig, frames: list[RealFrame], phases: int, *, dark: bool = False, repeat: int = 1
+) -> dict[str, dict[str, float]]:
+    """``measure`` of the teacher with ``config``, averaged over ``phases`` turns of its sector
+    windows (``config.phase`` plus ``k / phases`` of their spacing; dark frames darkened with seed
+    ``k``): per group the mean of every figure, and ``ap50_by_phase``'s values as ``ap50_k``."""
+    runs = []
+    for k in range(phases):
+        turned = replace(config, phase=config.phase + 360.0 / config.rotations * k / phases)
+        _, detect, conf = _teacher_row("teacher", turned)
+        runs.append(measure(detect, frames, conf=conf, repeat=repeat, dark=dark, dark_seed=k))
+    out: dict[str, dict[str, float]] = {}
+    for kind, first in runs[0].items():
+        out[kind] = {key: statistics.mean(r[kind][key] for r in runs) for key in first}
+        out[kind].update({f"ap50_{k}": r[kind]["ap50"] for k, r in enumerate(runs)})
+    return out
 
 
 def _sweep() -> list[tuple[str, Any, float]]:
@@ -188,6 +231,8 @@ def _sweep() -> list[tuple[str, Any, float]]:
         {"centre_rotations": 4},
         {"window": 0.8},
         {"window": 1.2},
+        {"window_width": 0.75},
+        {"input_size": 352},
         {"radial_angle": False},
         {"side_margin": 0.0},
         {"side_margin": 8.0},

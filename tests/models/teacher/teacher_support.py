@@ -28,15 +28,22 @@ def centred_astronaut() -> tuple[np.ndarray, np.ndarray]:
     return moved, ASTRONAUT_BOX + np.array([shift, 0.0, shift, 0.0])
 
 
-def person_in_fisheye(theta_deg: float, size: int = 1024) -> tuple[np.ndarray, np.ndarray]:
+def person_in_fisheye(
+    theta_deg: float, size: int = 1024, scale: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
     """A black ``size x size`` frame with the test person standing radially in direction
     ``theta_deg`` (clockwise from straight up), feet towards the centre; and the expected box
     ``[cx, cy, w, h, deg]`` in frame pixels, worked out here independently of ``models.teacher``.
 
     The upright image fills the square of side ``size / 2`` that stands on the frame centre and
-    reaches the rim in that direction.
+    reaches the rim in that direction; with ``scale`` the person in it is shrunk about the square's
+    middle first (0.6: a person narrow enough for a window 0.6 times as wide as it is tall).
     """
     window, box = centred_astronaut()
+    if scale != 1.0:
+        shrink = np.float32([[scale, 0, 208 * (1 - scale)], [0, scale, 208 * (1 - scale)]])
+        window = cv2.warpAffine(window, shrink, (416, 416))
+        box = (box - 208.0) * scale + 208.0
     t = math.radians(theta_deg)
     up = np.array([math.sin(t), -math.cos(t)])
     right = np.array([math.cos(t), math.sin(t)])
