@@ -167,6 +167,27 @@ rtsp:                             # rtsp://HOST:PORT/{camera} (VLC, ffmpeg, NVRs
   user: occupancy                 # with http.token set: RTSP basic auth, this user, the token as password
   python: /usr/bin/python3        # runs gst-rtsp-server (apt: python3-gi gir1.2-gst-rtsp-server-1.0)
 
+mqtt:                             # MQTT and Home Assistant discovery (docs/MQTT.md)
+  enabled: false                  # or: occupancy serve --mqtt HOST:PORT
+  host: 127.0.0.1                 # the broker
+  port: null                      # null: 1883, or 8883 with TLS
+  client_id: null                 # null: the node id; unique on the broker
+  username: null                  # e.g. occupancy
+  password_file: null             # e.g. /run/secrets/mqtt (first line); never printed or logged
+  keepalive_s: 60                 # the broker sends the last will (offline) ~1.5x this after a loss
+  tls: false                      # on by itself with tls_ca_certs or tls_client_cert
+  tls_ca_certs: null              # CA (PEM) of the broker's certificate; null: the system's CAs
+  tls_client_cert: null           # this box's certificate (PEM), for brokers that ask for one
+  tls_client_key: null            # its private key (PEM, no passphrase)
+  tls_insecure: false             # true: accept a certificate for another host name (CA still checked)
+  base_topic: occupancy           # {base}/status, {base}/{camera}/count, state, zones/..., lines/...
+  discovery: true                 # Home Assistant: one device per camera
+  discovery_prefix: homeassistant # Home Assistant's discovery prefix (birth message: {prefix}/status)
+  node_id: null                   # null: base_topic with / as _; boxes on one broker need their own
+  outbox: 1000                    # crossings and visits kept while the broker is away (then dropped)
+  reconnect_min_s: 1.0            # first delay before reconnecting, doubling to
+  reconnect_max_s: 30.0
+
 data_dir: ./occupancy-data        # writable folder for history.sqlite3
 log_level: info                   # debug | info | warning | error
 adaptation_slots: 1               # adaptation processes at once (other cameras wait their turn)

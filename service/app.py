@@ -186,6 +186,8 @@ class Daemon:
         self.zenoh: Any = None
         self.rtsp: Any = None
         """The RTSP publisher (``service.publishers.rtsp.RtspPublisher``) once serving, else None."""
+        self.mqtt: Any = None
+        """The MQTT publisher (``service.publishers.mqtt.MqttPublisher``) with ``mqtt.enabled``, else None."""
         self._parts: list[_Part] = []
         self._stopped = threading.Event()
         self._started = False
@@ -205,6 +207,7 @@ class Daemon:
                 hub_cam.counting.publish(fixed_counting(cfg.model.detector))
         self._start_store()
         sinks = [self.store.record] if self.store is not None else []
+        line_totals = self._stored_line_totals()
         self.pipeline = Pipeline(
             self.cameras,
             self.hub,
@@ -214,7 +217,7 @@ class Daemon:
             sinks=sinks,
             nice=cfg.frame_path_nice,
             camera_detectors=own,
-            line_totals=self._stored_line_totals(),
+            line_totals=line_totals,
             teacher=self.teacher,
             countings=self.countings,
         )
@@ -240,6 +243,7 @@ class Daemon:
         try:
             if cfg.zenoh.enabled:
                 self._start_zenoh()
+            self._start_mqtt(line_totals)
             if cfg.http.enabled:
                 self._start_http()
             self._start_rtsp()
@@ -412,6 +416,19 @@ class Daemon:
         self.zenoh.start()
         self._parts.append(_Part("zenoh", self.zenoh.close))
 
+    def _start_mqtt(self, line_totals: dict[str, dict[str, tuple[int, int]]]) -> None:
+        """The MQTT publisher when ``mqtt.enabled`` (it connects in the background; health shows the
+        link: ``outputs.mqtt``, and ``degraded.mqtt`` while it is not connected)."""
+        from service.publishers.mqtt_health import report_mqtt
+
+        if not self.config.mqtt.enabled:
+            report_mqtt(self.hub, None)
+            return
+        from service.publishers.mqtt import MqttPublisher
+
+        self.mqtt = MqttPublisher(self.hub, self.config.mqtt, self.store, line_totals).start()
+        self._parts.append(_Part("mqtt", self.mqtt.close))
+
     def _start_rtsp(self) -> None:
         """The RTSP server when ``rtsp.enabled``; when it cannot run, the daemon goes on without it
         (the log and ``/health`` say why: ``outputs.rtsp`` and ``degraded.rtsp``)."""
@@ -470,7 +487,8 @@ class Daemon:
         """Stop everything (idempotent); pending history is committed first. Returns within ~4 s.
 
         Order: sources and pipeline are told to stop and given ~1.5 s; then the history store
-        commits and closes (so a slow network shutdown cannot cost rows); then Zenoh and HTTP.
+        commits and closes (so a slow network shutdown cannot cost rows); then MQTT (``offline``
+        published before it disconnects), Zenoh and HTTP.
         """
         if self._stopped.is_set():
             return
@@ -488,8 +506,8 @@ class Daemon:
             self.pipeline.join(max(0.0, threads_deadline - time.monotonic()))
         for reader in self.readers:  # a reader blocked in a read returns at its socket timeout
             reader.join(max(0.0, threads_deadline - time.monotonic()))
-        order = {"store": 0, "zenoh": 1, "rtsp": 2, "http": 3}
-        for part in sorted(self._parts, key=lambda p: order.get(p.name, 3)):
+        order = {"store": 0, "mqtt": 1, "zenoh": 2, "rtsp": 3, "http": 4}  # mqtt: offline said early
+        for part in sorted(self._parts, key=lambda p: order.get(p.name, 4)):
             try:
                 part.stop()
             except Exception:

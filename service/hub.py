@@ -30,6 +30,7 @@ from service.types import (
     CameraStatus,
     CountingStatus,
     CountSnapshot,
+    MqttStats,
     VideoFormat,
     VideoSample,
     ZenohLink,
@@ -219,6 +220,8 @@ class Hub:
         ``{"rtsp": "off: rtsp.enabled is false"}``."""
         self.zenoh_link: ZenohLink | None = None
         """The Zenoh publisher's link (set by it; None while Zenoh is off or not started)."""
+        self.mqtt_stats: Callable[[], MqttStats] | None = None
+        """The MQTT publisher's link and counters, read at scrape time (set by it; None while MQTT is off)."""
 
     def __contains__(self, camera: object) -> bool:
         return camera in self._cameras

@@ -152,8 +152,8 @@ class _HubCollector(Collector):
         yield from self._daemon_families()
 
     def _daemon_families(self) -> Iterator[Metric]:
-        """Daemon-wide gauges: degraded parts, weights files that do not load, and the Zenoh link
-        (absent while Zenoh is off)."""
+        """Daemon-wide gauges: degraded parts, weights files that do not load, the MQTT link and the
+        Zenoh link (each absent while it is off)."""
         parts = dict(self.hub.degraded)
         degraded = GaugeMetricFamily(
             "occupancy_degraded",
@@ -172,6 +172,7 @@ class _HubCollector(Collector):
         for detector in failing_weights(parts):
             weights.add_metric([detector], 1.0)
         yield weights
+        yield from self._mqtt_families()
         link = self.hub.zenoh_link
         if link is None:
             return
@@ -188,6 +189,30 @@ class _HubCollector(Collector):
         neighbours.add_metric(["router"], link.routers)
         neighbours.add_metric(["peer"], link.peers)
         yield neighbours
+
+    def _mqtt_families(self) -> Iterator[Metric]:
+        """The MQTT publisher's link and counters (absent while MQTT is off)."""
+        read = self.hub.mqtt_stats
+        if read is None:
+            return
+        mqtt = read()
+        yield GaugeMetricFamily(
+            "occupancy_mqtt_connected", "1 while the MQTT broker has accepted the session.",
+            value=1.0 if mqtt.connected else 0.0,
+        )  # fmt: skip
+        for name, text, value in (
+            ("occupancy_mqtt_connects", "MQTT sessions the broker accepted.", mqtt.connects),
+            ("occupancy_mqtt_published", "MQTT messages the broker acknowledged (QoS 1).", mqtt.published),
+            ("occupancy_mqtt_dropped", "MQTT events (line crossings, zone visits) dropped: the outbox "
+             "(mqtt.outbox) was full while the broker was slow or away.", mqtt.dropped),
+            ("occupancy_mqtt_coalesced", "Camera states superseded by a newer one before they were sent "
+             "over MQTT (only the latest is kept).", mqtt.coalesced),
+        ):  # fmt: skip
+            yield CounterMetricFamily(name, text, value=value)
+        yield GaugeMetricFamily(
+            "occupancy_mqtt_waiting", "MQTT messages in the outbox or not yet acknowledged by the broker.",
+            value=mqtt.waiting,
+        )  # fmt: skip
 
 
 class ApiMetrics:

@@ -20,6 +20,10 @@ TARGETS: dict[str, tuple[str, str]] = {
     "pipeline": ("service.bench.pipeline", "daemon pipeline rates and latency"),
     "api": ("service.bench.api", "pipeline rates with many HTTP/WebSocket clients"),
     "zenoh": ("service.bench.zenoh", "hub publish cost and count latency over Zenoh (loopback)"),
+    "mqtt": (
+        "service.bench.mqtt",
+        "MQTT messages per second with 4 cameras, fast and slow broker (mosquitto)",
+    ),
     "adaptation": (
         "service.bench.adaptation",
         "a daemon adapting a camera in the background: time to adapt, agreement, detection rate meanwhile",

@@ -38,6 +38,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also serve each camera at rtsp://HOST:PORT/{camera} (needs python3-gi and "
         "gir1.2-gst-rtsp-server-1.0; port 0: any free port)",
     )
+    parser.add_argument(
+        "--mqtt",
+        metavar="HOST:PORT",
+        help="also publish counts to the MQTT broker at HOST:PORT, with Home Assistant discovery "
+        "(credentials, TLS and topics: mqtt: in the config; docs/MQTT.md)",
+    )
     parser.add_argument("--data-dir", metavar="DIR", help="writable folder for the history database")
     parser.add_argument("--weights", metavar="FILE", help="detector weights (default: the bundled ones)")
     parser.add_argument(
@@ -62,6 +68,7 @@ def build_config(args: argparse.Namespace) -> DaemonConfig:
         zenoh_connect=args.zenoh_connect,
         data_dir=args.data_dir,
         rtsp=getattr(args, "rtsp", None),
+        mqtt=getattr(args, "mqtt", None),
     )
     from pydantic import ValidationError
 
@@ -85,6 +92,11 @@ def announce(daemon: Daemon) -> None:
         print(f"serving http://{shown}:{daemon.http_port}/", flush=True)
     if daemon.rtsp is not None:
         print(f"serving {daemon.rtsp.url('{camera}')}", flush=True)
+    if daemon.mqtt is not None:
+        print(
+            f"publishing to {daemon.config.mqtt.broker_url} under {daemon.config.mqtt.base_topic}/",
+            flush=True,
+        )
     cams = ", ".join(f"{r.camera.id}={r.display_source}" for r in daemon.readers)
     print(f"cameras: {cams}", flush=True)
 

@@ -163,12 +163,14 @@ def apply_overrides(
     zenoh_connect: Sequence[str] = (),
     data_dir: str | Path | None = None,
     rtsp: str | None = None,
+    mqtt: str | None = None,
 ) -> DaemonConfig:
     """A copy of ``config`` with command-line flags applied (flags win over the file).
 
     ``sources`` replace the file's cameras with ``cam0``, ``cam1``, ... in order; ``loop`` makes
     every camera loop; ``zenoh_listen``/``zenoh_connect`` replace the file's endpoint lists; ``rtsp``
-    (``HOST:PORT``) turns the RTSP server on there.
+    (``HOST:PORT``) turns the RTSP server on there; ``mqtt`` (``HOST:PORT``) turns MQTT publishing on
+    to the broker there.
     """
     data = config.model_dump(mode="python")
     try:
@@ -192,6 +194,9 @@ def apply_overrides(
             host, port = parse_host_port(rtsp, "--rtsp")
             # ":8554": the HTTP host
             data["rtsp"].update(enabled=True, host=host if rtsp.rpartition(":")[0] else None, port=port)
+        if mqtt is not None:
+            host, port = parse_host_port(mqtt, "--mqtt")
+            data["mqtt"].update(enabled=True, host=host, port=port)
         return DaemonConfig.model_validate(data)
     except ValidationError as err:
         first = err.errors()[0]
