@@ -340,6 +340,25 @@ class ZenohLink:
         return f"no router or peer connected on {where} (redialling)"
 
 
+@dataclass(frozen=True, slots=True)
+class MqttStats:
+    """The MQTT publisher's link to its broker and its counters, as ``/metrics`` reads them."""
+
+    broker: str
+    """``mqtt://host:port`` or ``mqtts://host:port`` (never credentials)."""
+    connected: bool = False
+    connects: int = 0
+    """Sessions the broker accepted since the start."""
+    published: int = 0
+    """Messages the broker acknowledged (QoS 1)."""
+    dropped: int = 0
+    """Events (crossings, visits) dropped: the outbox was full while the broker was slow or away."""
+    coalesced: int = 0
+    """Retained states replaced by a newer value before they were sent (not lost: superseded)."""
+    waiting: int = 0
+    """Messages not acknowledged yet: in the outbox, or sent and waiting for the broker."""
+
+
 class AdaptationState(enum.StrEnum):
     """Where a camera's background site adaptation stands (``service.adaptation``)."""
 
@@ -415,17 +434,20 @@ class CountingPhase(enum.StrEnum):
 @dataclass(frozen=True, slots=True)
 class Agreement:
     """SARM against the teacher on one camera: ``ap50`` (AP at IoU 0.5, the teacher's confident boxes
-    as truth) and ``count_error`` (mean absolute count difference per frame) over ``frames`` frames;
-    None before any frame was compared."""
+    as truth), ``count_error`` (mean absolute count difference per frame) and ``count_bias`` (mean
+    signed difference, SARM minus teacher: how many people a frame SARM counts too many) over
+    ``frames`` frames; None before any frame was compared."""
 
     ap50: float | None = None
     count_error: float | None = None
     frames: int = 0
+    count_bias: float | None = None
 
     def to_json(self) -> dict[str, object]:
         return {
             "ap50": None if self.ap50 is None else round(self.ap50, 4),
             "count_error": None if self.count_error is None else round(self.count_error, 4),
+            "count_bias": None if self.count_bias is None else round(self.count_bias, 4),
             "frames": self.frames,
         }
 

@@ -3,8 +3,12 @@
 Beside COCO's AP (``models.eval.protocol``) it reports, at a confidence threshold ``conf``:
 precision, recall and F1 from the same matching at IoU 0.5 (a detection matched to an ignored gt
 counts neither way), and counting errors per image. An image's predicted count is the number of its
-detections with ``score >= conf`` (all of them, not only the ``max_dets`` best); its true count is
-the number of ground truths that are neither crowd nor ignored. Errors are ``predicted - true``.
+detections with ``score >= conf`` (all of them, not only the ``max_dets`` best) that are not matched
+at IoU 0.5 to an ignored (or crowd) ground truth; its true count is the number of ground truths that
+are neither crowd nor ignored. Errors are ``predicted - true``. An ignored box thus counts on neither
+side, as in AP: when the truth is a teacher's labels with its unsure boxes ignored (site adaptation,
+the audit), a person the teacher was unsure of is neither missed nor made up, whichever detector is
+counting. With labels that ignore nothing (hand labels) the count is every confident detection.
 
 Detections whose image is not in the ground truth are refused with ``DataError``, as pycocotools'
 ``loadRes`` refuses them: they would otherwise be silently dropped from the score. A detection's
@@ -110,6 +114,19 @@ class EvalResult:
     precision_curve: np.ndarray
     max_recall: np.ndarray
     per_image: list[ImageEval] = field(default_factory=list)
+    counted_scores: dict[ImageId, np.ndarray] = field(default_factory=dict)
+    """Per image, ``[K]`` the scores of the detections that count (not matched to an ignored gt),
+    for counting at other thresholds (``count_errors_at``)."""
+
+    def count_errors_at(self, conf: float) -> np.ndarray:
+        """``[images]`` predicted minus true counts at threshold ``conf``, in ``per_image`` order."""
+        return np.array(
+            [
+                int(np.count_nonzero(self.counted_scores[e.image_id] >= conf)) - e.gt_count
+                for e in self.per_image
+            ],
+            dtype=np.int64,
+        )
 
     def summary(self) -> dict[str, Any]:
         """The scalar figures as a JSON-ready dict (the ``occupancy eval --json`` object)."""
@@ -175,7 +192,7 @@ def evaluate(
         dt_idx = idx[dt_order]
         gt_boxes = gt.boxes(image_id)[gt_order]
         crowd, ignored = crowd[gt_order], (crowd | ignore)[gt_order]
-        prepared.append((image_id, idx, dt_idx, crowd, ignored))
+        prepared.append((image_id, idx, dt_order, dt_idx, crowd, ignored))
         if len(dt_idx) and len(gt_boxes):
             d, g = np.meshgrid(dt_idx, np.arange(len(gt_boxes)), indexing="ij")
             pair_dt.append(all_boxes[d.reshape(-1)])
@@ -186,9 +203,10 @@ def evaluate(
     # Pass 2: greedy matching per image, then the operating point and counts at ``conf``.
     matches: list[ImageMatch] = []
     per_image: list[ImageEval] = []
+    counted_scores: dict[ImageId, np.ndarray] = {}
     n_gt = n_ignored = 0
     start = 0
-    for image_id, idx, dt_idx, crowd, ignored in prepared:
+    for image_id, idx, dt_order, dt_idx, crowd, ignored in prepared:
         n_pairs = len(dt_idx) * len(crowd)
         ious = flat_ious[start : start + n_pairs].reshape(len(dt_idx), len(crowd))
         start += n_pairs
@@ -201,7 +219,10 @@ def evaluate(
         tp = int(np.count_nonzero(m.dt_matched[0] & ~m.dt_ignored[0] & confident))
         fp = int(np.count_nonzero(~m.dt_matched[0] & ~m.dt_ignored[0] & confident))
         true_count = int(np.count_nonzero(~ignored))
-        dt_count = int(np.count_nonzero(all_scores[idx] >= conf))
+        beyond_max_dets = np.delete(all_scores[idx], dt_order)
+        counted = np.concatenate([m.scores[~m.dt_ignored[0]], beyond_max_dets])
+        counted_scores[image_id] = counted
+        dt_count = int(np.count_nonzero(counted >= conf))
         per_image.append(ImageEval(image_id, true_count, dt_count, tp, fp, true_count - tp))
 
     acc = accumulate(matches, IOU_THRESHOLDS, RECALL_THRESHOLDS)
@@ -238,6 +259,7 @@ def evaluate(
         precision_curve=acc.precision,
         max_recall=acc.recall,
         per_image=per_image,
+        counted_scores=counted_scores,
     )
 
 

@@ -10,9 +10,11 @@
 4. measures the starting weights' agreement with the teacher on the held-back frames (AP50, AP, count
    error at the weights' own counting threshold),
 5. fine-tunes with ``models.train.train`` within ``minutes`` (the backbone frozen as its variant
-   suggests), which also picks the counting threshold that best matches the teacher's counts on the
-   held-back frames,
-6. writes the weights file with all of it in its metadata (``recipe["adapt"]``, ``metrics``).
+   suggests; early, once the held-back AP50 reaches ``until_ap50`` twice in a row),
+6. picks the counting threshold at which the weights' counts best match the teacher's on the held-back
+   frames, and measures the agreement there, the count cross-fitted (each frame counted at a
+   threshold chosen on the others: ``models.train.validate.cross_fitted_count_errors``),
+7. writes the weights file with all of it in its metadata (``recipe["adapt"]``, ``metrics``).
 
 The real frames of a user's camera never leave the machine; nothing here downloads anything.
 """
@@ -20,6 +22,7 @@ The real frames of a user's camera never leave the machine; nothing here downloa
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass, field, replace
@@ -55,6 +58,12 @@ class AdaptConfig:
         floor: lowest teacher score kept (as ignored); conf: teacher score from which a box is a person
             (None: the teacher's counting threshold).
         lr, batch, warmup_steps, low_light, seed, threads: passed to ``models.train.TrainConfig``.
+            ``lr`` 1e-2: on the office camera's frames (43 to train on, 11 held back, 40 epochs) the
+            agreement with the teacher reached AP50 0.62 at 1e-3, 0.67 at 3e-3, 0.74 at 1e-2; 2e-2
+            diverged (the study: ``docs/LIFECYCLE.md``).
+        until_ap50: stop fine-tuning early once two validations in a row reach this AP50 on the
+            held-back frames (the lifecycle's bar; None: train for all of ``minutes``).
+        val_images: images trained between validations on the held-back frames (at least an epoch).
     """
 
     minutes: float = 30.0
@@ -63,12 +72,14 @@ class AdaptConfig:
     holdout: float = 0.2
     floor: float = 0.2
     conf: float | None = None
-    lr: float = 1e-3
+    lr: float = 1e-2
     batch: int = 8
     warmup_steps: int = 50
     low_light: float = 0.25
     seed: int = 0
     threads: int | None = None
+    until_ap50: float | None = None
+    val_images: int = 160
 
     def __post_init__(self) -> None:
         if not 0.0 < self.minutes <= 24 * 60:
@@ -79,6 +90,8 @@ class AdaptConfig:
             raise ValueError(f"holdout must be in (0, 1), got {self.holdout}")
         if self.min_change < 0:
             raise ValueError(f"min_change must not be negative, got {self.min_change}")
+        if self.until_ap50 is not None and not 0.0 < self.until_ap50 <= 1.0:
+            raise ValueError(f"until_ap50 must be in (0, 1], got {self.until_ap50}")
 
 
 @dataclass(frozen=True)
@@ -188,22 +201,24 @@ def split_holdout(frames: list[T], share: float) -> tuple[list[T], list[T]]:
 
 
 def agreement(weights: Path, holdout_dir: Path, *, conf: float | None = None) -> dict[str, float]:
-    """A weights file against the teacher's labels of ``holdout_dir``: ``ap50``, ``ap``, ``count_mae``
-    and ``count_bias`` at ``conf`` (the weights' own counting threshold when None)."""
-    from models.train.validate import ValidationSet, validate
+    """A weights file against the teacher's labels of ``holdout_dir``: ``ap50``, ``ap``, and
+    ``count_mae`` / ``count_bias`` at ``conf``; with ``conf=None`` the threshold that best matches
+    the teacher's counts there, the count figures then cross-fitted (``cross_fitted_count_errors``:
+    each frame counted at a threshold chosen on the other frames, so the check is not fitted)."""
+    from models.train.validate import ValidationSet, cross_fitted_count_errors, validate
 
     state, meta = load_weights(weights)
     model = _model_with(state, meta)
     data = ValidationSet.load(holdout_dir, meta.input_size)
-    threshold = meta.conf_threshold if conf is None else conf
-    v = validate(model.eval(), data, nms_iou=meta.nms_threshold, conf=threshold)
+    v = validate(model.eval(), data, nms_iou=meta.nms_threshold, conf=conf)
     s = v.result.summary()
+    errors = cross_fitted_count_errors(v.result) if conf is None else v.result.count_errors_at(v.conf)
     return {
         "ap50": float(s["ap50"] or 0.0),
         "ap": float(s["ap"] or 0.0),
-        "count_mae": float(s["count_mae"]),
-        "count_bias": float(s["count_bias"]),
-        "conf": float(threshold),
+        "count_mae": float(np.abs(errors).mean()) if errors.size else 0.0,
+        "count_bias": float(errors.mean()) if errors.size else 0.0,
+        "conf": float(v.conf),
     }
 
 
@@ -249,7 +264,7 @@ def adapt(
     )
     label_seconds = time.monotonic() - started
     del teacher
-    before = agreement(init, work / "holdout")
+    before = agreement(init, work / "holdout", conf=init_meta.conf_threshold)
     log.info("before adapting: %s", before)
 
     config = init_meta.recipe.get("config", {}) if isinstance(init_meta.recipe, dict) else {}
@@ -274,6 +289,8 @@ def adapt(
         seed=cfg.seed,
         threads=cfg.threads,
         max_minutes=cfg.minutes,
+        val_every=max(1, math.ceil(cfg.val_images / max(1, len(train_frames)))),
+        until_ap50=cfg.until_ap50,
         command="occupancy adapt",
     )
     trained = train(tcfg, progress=progress)
@@ -301,7 +318,7 @@ def adapt(
     recipe = {**meta.recipe, "adapt": record}
     metrics = {**meta.metrics, **{f"holdout_{k}": v for k, v in after.items()}}
     model = _model_with(state, meta)
-    final = replace(meta, recipe=recipe, metrics=metrics, created="", sha256="")
+    final = replace(meta, conf_threshold=after["conf"], recipe=recipe, metrics=metrics, created="", sha256="")
     save_weights(out, model, final)
     return AdaptResult(
         out,

@@ -82,6 +82,15 @@ class TrainConfig:
     """``RotatedYoloLoss(conf_target=)``: ``"one"`` (the thesis) or ``"iou"`` (IoU-aware scores)."""
     val_limit: int | None = None
     """Validate on the first this many frames of ``val`` (all when None)."""
+    val_every: int = 1
+    """Validate every this many epochs (and always at the last one, the deadline or ``stop_after``):
+    on a camera's 40 frames an epoch trains in seconds and validating each would cost a sixth."""
+    until_ap50: float | None = None
+    until_count_mae: float | None = None
+    """Stop early once ``until_passes`` validations in a row reach AP50 >= ``until_ap50`` and count MAE
+    <= ``until_count_mae`` (either None: that bound is not checked; both None: no early stop). Such an
+    epoch is preferred over any that misses them when choosing the best weights."""
+    until_passes: int = 2
     seed: int = 0
     device: str = "cpu"
     workers: int = 0
@@ -275,6 +284,7 @@ def train(
     step_rows: list[dict[str, Any]] = list(read_csv(step_log.path))
     model.train()
     epochs_done = start_epoch
+    passes = 0
     for epoch in range(start_epoch, cfg.epochs):
         # a run with no weights yet trains at least one batch and validates it, however little of the
         # budget the set-up left (a loaded machine must not turn a short budget into no weights)
@@ -328,9 +338,22 @@ def train(
                 break
         bar.close()
         train_s = time.monotonic() - t_epoch
+        epochs_done = epoch + 1
+        last = (
+            truncated
+            or epochs_done >= cfg.epochs
+            or (deadline is not None and time.monotonic() >= deadline)
+            or (stop_after is not None and epochs_done >= stop_after)
+        )
+        if not last and epochs_done % max(cfg.val_every, 1) and best["epoch"] >= 0:
+            elapsed = round(prior_s + time.monotonic() - started, 1)
+            epoch_rows.append(
+                _unvalidated_row(epochs_done, step, optimizer, sums, n_batches, n_images, train_s, elapsed)
+            )
+            epoch_log.append(epoch_rows[-1])
+            continue
         eval_model = ema.module if ema is not None else model
         v = validate(eval_model, val_set, device=device, batch_size=cfg.batch, nms_iou=cfg.nms_iou)
-        epochs_done = epoch + 1
         elapsed = prior_s + time.monotonic() - started
         row = {
             "epoch": epochs_done,
@@ -355,8 +378,16 @@ def train(
             v.conf,
             row["images_per_s"],
         )
-        if v.ap50 > best["ap50"]:
-            best = {"ap50": v.ap50, "epoch": epochs_done, "conf": v.conf, "metrics": _metrics(v)}
+        reached = _reaches_target(v, cfg)
+        passes = passes + 1 if reached else 0
+        if (reached, v.ap50) > (bool(best.get("reached", False)), best["ap50"]):
+            best = {
+                "ap50": v.ap50,
+                "epoch": epochs_done,
+                "conf": v.conf,
+                "metrics": _metrics(v),
+                "reached": reached,
+            }
             _write_weights(out / "best.pt", eval_model, cfg, best, elapsed)
         save_checkpoint(
             out / "last.pt",
@@ -378,6 +409,9 @@ def train(
         )
         plot_curves(step_rows, epoch_rows, out / "curves.png")
         if truncated or (stop_after is not None and epochs_done >= stop_after):
+            break
+        if passes >= cfg.until_passes:
+            log.info("stopping: %d validations in a row reached the target", passes)
             break
 
     elapsed = prior_s + time.monotonic() - started
@@ -403,6 +437,39 @@ def train(
         dict(best["metrics"]),
         elapsed,
     )
+
+
+def _reaches_target(v: Validation, cfg: TrainConfig) -> bool:
+    """Whether a validation meets ``cfg.until_ap50`` / ``cfg.until_count_mae`` (False when neither is set)."""
+    if cfg.until_ap50 is None and cfg.until_count_mae is None:
+        return False
+    ap50, mae = v.result.ap50, v.result.count_mae
+    return (cfg.until_ap50 is None or (ap50 is not None and ap50 >= cfg.until_ap50)) and (
+        cfg.until_count_mae is None or (mae is not None and mae <= cfg.until_count_mae)
+    )
+
+
+def _unvalidated_row(
+    epoch: int,
+    step: int,
+    optimizer: torch.optim.Optimizer,
+    sums: dict[str, float],
+    batches: int,
+    images: int,
+    train_s: float,
+    elapsed_s: float,
+) -> dict[str, Any]:
+    """The metrics row of an epoch that was not validated (``val_every``): its validation columns empty."""
+    return {
+        "epoch": epoch,
+        "step": step,
+        "lr": optimizer.param_groups[0]["lr"],
+        **{k: total / max(batches, 1) for k, total in sums.items()},
+        "images_per_s": images / max(train_s, 1e-9),
+        "elapsed_s": elapsed_s,
+        **dict.fromkeys(("val_ap", "val_ap50", "val_count_mae", "val_conf"), math.nan),
+        "truncated": 0,
+    }
 
 
 def _metrics(v: Validation) -> dict[str, float]:

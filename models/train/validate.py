@@ -117,26 +117,34 @@ def predict(
     return records
 
 
-def count_mae_by_threshold(
-    data: ValidationSet, detections: Sequence[DetectionRecord], thresholds: Sequence[float] = CONF_GRID
-) -> dict[float, float]:
-    """Mean absolute count error over the frames for each counting threshold."""
-    truth = np.array(
-        [
-            sum(1 for a in data.dataset.annotations_by_image[i] if not (a.iscrowd or a.ignore))
-            for i in data.image_ids
-        ],
-        dtype=np.float64,
-    )
-    index = {image_id: k for k, image_id in enumerate(data.image_ids)}
-    scores: list[list[float]] = [[] for _ in data.image_ids]
-    for det in detections:
-        scores[index[det.image_id]].append(det.score)
-    arrays = [np.asarray(s) for s in scores]
-    out = {}
-    for t in thresholds:
-        counts = np.array([np.count_nonzero(s >= t) for s in arrays], dtype=np.float64)
-        out[float(t)] = float(np.abs(counts - truth).mean()) if len(truth) else 0.0
+def count_mae_by_threshold(result: EvalResult, thresholds: Sequence[float] = CONF_GRID) -> dict[float, float]:
+    """Mean absolute count error over the frames of an evaluation for each counting threshold
+    (``EvalResult.count_errors_at``: a detection on an ignored box counts on neither side)."""
+    return {
+        float(t): float(np.abs(result.count_errors_at(t)).mean()) if result.per_image else 0.0
+        for t in thresholds
+    }
+
+
+def cross_fitted_count_errors(result: EvalResult, thresholds: Sequence[float] = CONF_GRID) -> np.ndarray:
+    """``[images]`` count errors (predicted minus true), each at a threshold chosen without its frame.
+
+    The frames are split in two halves, alternately (spread over time); each half is counted at the
+    threshold that minimises the count MAE on the other half. A threshold chosen on the very frames
+    it is checked on would fit their counts whatever the detector, and one chosen on the frames a
+    model trained on is too high for frames it did not see (its scores are higher on those: on the
+    office camera it made SARM count 1.3 people a frame too few on the held-back frames).
+    """
+    n = len(result.per_image)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    errors = {float(t): result.count_errors_at(t) for t in thresholds}
+    first = np.arange(n) % 2 == 0
+    out = np.zeros(n, dtype=np.int64)
+    for test in (first, ~first):
+        fit = ~test if (~test).any() else test
+        best = min(errors, key=lambda t: (float(np.abs(errors[t][fit]).mean()), t))
+        out[test] = errors[best][test]
     return out
 
 
@@ -152,8 +160,9 @@ def validate(
     """Evaluate ``model`` on ``data``; ``conf=None`` picks the count-MAE-minimising threshold
     (ties go to the lower threshold)."""
     detections = predict(model, data, device=device, batch_size=batch_size, nms_iou=nms_iou)
-    by_conf = count_mae_by_threshold(data, detections)
+    result = evaluate(data.dataset, detections, conf=CONF_GRID[0] if conf is None else conf)
+    by_conf = count_mae_by_threshold(result)
     if conf is None:
         conf = min(by_conf, key=lambda t: (by_conf[t], t))
-    result = evaluate(data.dataset, detections, conf=conf)
+        result = evaluate(data.dataset, detections, conf=conf)
     return Validation(result, float(conf), by_conf, detections)

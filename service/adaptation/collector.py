@@ -71,6 +71,21 @@ class FrameCollector:
         self._last = thumb
         return True
 
+    def take_from(self, other: FrameCollector) -> None:
+        """Move ``other``'s frames (collected while this set was being adapted) into this set after
+        its own, as many as still fit; ``other`` is left empty."""
+        for source in other._files:
+            if self.full:
+                source.unlink(missing_ok=True)
+                continue
+            number = int(self._files[-1].stem.split("_")[1]) + 1 if self._files else 0
+            path = self.folder / f"frame_{number:05d}.jpg"
+            os.replace(source, path)
+            self._files.append(path)
+            self.bytes += path.stat().st_size
+        self._last = other._last if self._files else None
+        other._files, other._last, other.bytes = [], None, 0
+
     def clear(self) -> None:
         """Start a fresh set (for the next adaptation)."""
         for path in self._files:

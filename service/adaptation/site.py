@@ -25,6 +25,9 @@ it; short of it, another round starts at once on fresh frames, from the best wei
 when the daemon does, even by SIGKILL) and its pid in ``adapt.pid``: a start that finds a child of a
 killed daemon still running on the folder ends it first.
 
+While a round adapts under auto, the next round's frames are collected into ``frames-next/``: a
+round short of the bar is followed by the next at once (they are deleted once the camera is proven).
+
 Everything lives in ``{data_dir}/adaptation/{camera}/``: ``frames/``, ``site.pt``, ``status.json``,
 ``adapt.log`` (the child's output). A restart runs ``site.pt`` again when it was adapted from the
 weights the camera starts from now (the file records their checksum, or ``status.json`` records the
@@ -55,7 +58,7 @@ from models.errors import WeightsError
 from models.weights import WeightsMeta, load_weights
 from service.adaptation.collector import FrameCollector
 from service.adaptation.lifeline import stale_child
-from service.config.model import AdaptationConfig
+from service.config.model import AdaptationConfig, AutoConfig
 from service.counting import AuditFrame, CameraCounting
 from service.hub import CameraHub
 from service.sources.frame import LatestFrame
@@ -68,18 +71,25 @@ STOP_GRACE_S = 2.0
 ERROR_CHARS = 300
 """Longest error text kept in the status."""
 
-AdaptCommand = Callable[[Path, Path, Path, Path, AdaptationConfig], list[str]]
-"""``(frames folder, starting weights, output file, work folder, settings) -> argv`` of the child."""
+AdaptCommand = Callable[[Path, Path, Path, Path, AdaptationConfig, AutoConfig | None], list[str]]
+"""``(frames folder, starting weights, output file, work folder, settings, lifecycle bar or None) ->
+argv`` of the child."""
 
 
-def adapt_command(frames: Path, init: Path, out: Path, work: Path, cfg: AdaptationConfig) -> list[str]:
-    """The ``occupancy adapt`` command line the adapter runs (the daemon's own interpreter)."""
-    return [
+def adapt_command(
+    frames: Path, init: Path, out: Path, work: Path, cfg: AdaptationConfig, until: AutoConfig | None = None
+) -> list[str]:
+    """The ``occupancy adapt`` command line the adapter runs (the daemon's own interpreter); with
+    ``until`` (the camera's lifecycle) the fine-tuning stops as soon as its AP50 bar is reached."""
+    argv = [
         sys.executable, "-m", "service", "adapt",
         "--source", str(frames), "--weights", str(init), "--out", str(out), "--work", str(work),
         "--minutes", f"{cfg.minutes:g}", "--threads", str(cfg.threads), "--max-frames", str(cfg.frames),
         "--min-change", "0", "--no-progress", "--json", "--parent-pid", str(os.getpid()),
     ]  # fmt: skip
+    if until is not None:
+        argv += ["--until-ap50", f"{until.min_agreement:g}"]
+    return argv
 
 
 def _metadata(weights: Path) -> WeightsMeta | None:
@@ -107,7 +117,12 @@ def held_back_agreement(weights: Path) -> Agreement | None:
     after = record.get("after")
     if not isinstance(after, dict) or "ap50" not in after or "count_mae" not in after:
         return None
-    return Agreement(float(after["ap50"]), float(after["count_mae"]), int(record.get("holdout_frames", 0)))
+    return Agreement(
+        float(after["ap50"]),
+        float(after["count_mae"]),
+        int(record.get("holdout_frames", 0)),
+        float(after["count_bias"]) if "count_bias" in after else None,
+    )
 
 
 def weights_checksum(weights: Path) -> str | None:
@@ -149,6 +164,11 @@ class SiteAdapter:
         self.collector = FrameCollector(
             folder / "frames", needed=cfg.frames, min_change=cfg.min_change, max_bytes=cfg.max_bytes
         )
+        self.upcoming = FrameCollector(
+            folder / "frames-next", needed=cfg.frames, min_change=cfg.min_change, max_bytes=cfg.max_bytes
+        )
+        """Under auto, the next round's frames, collected while a round adapts (so a round short of
+        the bar is followed by the next at once, not after collecting again)."""
         self.counting: CameraCounting | None = None
         """The camera's auto lifecycle (set before ``start``); None outside ``model.detector: auto``."""
         self._stop = threading.Event()
@@ -263,6 +283,7 @@ class SiteAdapter:
     def relearn(self, reason: str = "") -> None:
         """Collect fresh frames and adapt again from the weights the camera runs (after a drift)."""
         self.collector.clear()
+        self.upcoming.clear()
         self._set(AdaptationStatus(AdaptationState.COLLECTING, 0, self.cfg.frames, time.time(),
                                    runs=self.status.runs, error=None))  # fmt: skip
         self._restart.set()
@@ -355,7 +376,8 @@ class SiteAdapter:
         work = self.folder / "work"
         shutil.rmtree(work, ignore_errors=True)
         out.unlink(missing_ok=True)
-        argv = self.command(self.collector.folder, self._start_from(), out, work, self.cfg)
+        until = self.counting.cfg if self.counting is not None else None
+        argv = self.command(self.collector.folder, self._start_from(), out, work, self.cfg, until)
         env = {**os.environ, "OMP_NUM_THREADS": str(self.cfg.threads)}
         log.warning("camera %s: adapting the weights to this camera (%d frames, %g min)",
                     self.camera_id, self.collector.count, self.cfg.minutes)  # fmt: skip
@@ -369,7 +391,7 @@ class SiteAdapter:
                     os.setpriority(os.PRIO_PROCESS, self._process.pid, self.cfg.nice)
                 with contextlib.suppress(OSError):
                     self.pid_file.write_text(str(self._process.pid))
-                stdout, _ = self._process.communicate()
+                stdout = self._wait_for_child(self._process)
                 code = self._process.returncode
         except OSError as err:
             self._finish(AdaptationState.FAILED, error=f"cannot run the adaptation: {err}")
@@ -391,6 +413,7 @@ class SiteAdapter:
                 float(after["ap50"]),
                 float(after.get("count_mae", "nan")),
                 int(summary.get("holdout_frames", 0)),
+                float(after["count_bias"]) if "count_bias" in after else None,
             )
             gain = float(after["ap50"]) - float(before["ap50"])
         except (ValueError, IndexError, KeyError, TypeError):
@@ -421,12 +444,35 @@ class SiteAdapter:
         self._finish(AdaptationState.ADAPTED, before=before, after=after, weights=str(self.site))
         self._next_round(agreement)
 
+    def _wait_for_child(self, process: subprocess.Popen[bytes]) -> bytes:
+        """The child's stdout once it exits; meanwhile, under auto, the next round's frames are
+        collected (``upcoming``), one every ``interval_s``."""
+        seen = -1
+        while True:
+            try:
+                stdout, _ = process.communicate(timeout=max(0.05, self.cfg.interval_s))
+                return stdout
+            except subprocess.TimeoutExpired:
+                pass  # communicate() may be called again: no output is lost
+            frame = self._mailbox.peek() if self._mailbox is not None else None
+            if self.counting is None or frame is None or frame.index == seen or self.upcoming.full:
+                continue
+            seen = frame.index
+            with contextlib.suppress(OSError):  # a full disk: the next round collects them itself
+                self.upcoming.offer(frame.image)
+
     def _next_round(self, agreement: Agreement) -> None:
-        """Under auto: tell the lifecycle how the round went; short of the bar, learn on from fresh frames."""
+        """Under auto: tell the lifecycle how the round went; short of the bar, learn on from fresh
+        frames: those collected during the round, and more when they are too few."""
         if self.counting is None or self.counting.adapted(agreement):
+            self.upcoming.clear()
             return
         self.collector.clear()
-        self._set(replace(self.status, state=AdaptationState.COLLECTING, frames=0, updated_at=time.time()))
+        self.collector.take_from(self.upcoming)
+        now, full = time.time(), self.collector.full
+        self._set(replace(self.status, state=AdaptationState.ADAPTING if full else AdaptationState.COLLECTING,
+                          frames=self.collector.count, updated_at=now,
+                          started_at=now if full else self.status.started_at))  # fmt: skip
 
     def _failure(self, code: int) -> str:
         try:

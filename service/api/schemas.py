@@ -56,6 +56,7 @@ class Health(Model):
             "outputs": {
                 "hls": "on: /api/v1/cameras/{camera}/hls/index.m3u8",
                 "rtsp": "off: not enabled (rtsp.enabled, or occupancy serve --rtsp HOST:PORT)",
+                "mqtt": "on: mqtt://192.168.1.10:1883 (connected)",
             },
             "uptime_s": 3600.5,
         }
@@ -65,7 +66,8 @@ class Health(Model):
     cameras: dict[str, str] = Field(description="Camera id -> state (starting, streaming, stalled, ...).")
     outputs: dict[str, str] = Field(
         default_factory=dict,
-        description="Optional outputs (rtsp, hls) -> 'on: <url>' or 'off: <why>'.",
+        description="Optional outputs (rtsp, hls, mqtt) -> 'on: <url>' (mqtt: with '(connected)' or "
+        "'(not connected)') or 'off: <why>'.",
     )
     uptime_s: float = Field(description="Seconds since the API started.")
 
@@ -95,6 +97,10 @@ class AgreementDoc(Model):
 
     ap50: float | None = Field(description="AP at IoU 0.5 of SARM's boxes, the teacher's as the truth.")
     count_error: float | None = Field(description="Mean absolute count difference per frame.")
+    count_bias: float | None = Field(
+        None,
+        description="Mean signed count difference per frame, SARM minus teacher (the bar applies to it).",
+    )
     frames: int = Field(description="Frames compared (held-back frames while learning, audits once proven).")
 
 
@@ -114,7 +120,7 @@ class CountingDoc(Model):
 _COUNTING = {
     "detector": "sarm",
     "phase": "proven",
-    "agreement": {"ap50": 0.93, "count_error": 0.2, "frames": 30},
+    "agreement": {"ap50": 0.93, "count_error": 0.2, "count_bias": 0.1, "frames": 30},
     "since": "2026-01-01T11:00:00.000Z",
     "reason": "counting with SARM, 0.93 agreement with the teacher over the last 30 checks",
 }

@@ -50,6 +50,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="keep the labelled frames and the run here (default: a temporary folder)",
     )
+    parser.add_argument(
+        "--until-ap50",
+        type=float,
+        metavar="A",
+        help="stop fine-tuning once two checks in a row reach this held-back AP50",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument("--json", action="store_true", help="print a JSON summary as the last stdout line")
     parser.add_argument(
@@ -91,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
             holdout=args.holdout,
             min_change=args.min_change,
             threads=args.threads,
+            until_ap50=args.until_ap50,
         )
     except ValueError as err:
         raise UsageError(f"--{str(err).split()[0].replace('_', '-')}: {err}") from None

@@ -1,6 +1,6 @@
 """Pydantic models of the configuration file. Unknown keys are refused; every field is documented.
 
-Sections: ``cameras``, ``model``, ``video``, ``zenoh``, ``http``, ``store``, ``hls``, ``rtsp``. Defaults work: a file with
+Sections: ``cameras``, ``model``, ``video``, ``zenoh``, ``http``, ``store``, ``hls``, ``rtsp``, ``mqtt``. Defaults work: a file with
 only one camera's ``source`` runs.
 """
 
@@ -223,7 +223,8 @@ class AdaptationConfig(Section):
     max_bytes: int = Field(
         200_000_000,
         ge=1_000_000,
-        description="Most bytes the collected frames may take on disk; collecting stops there.",
+        description="Most bytes a set of collected frames may take on disk; collecting stops there "
+        "(under auto the next round's set is kept while a round runs: up to twice this in all).",
     )
     keep_frames: bool = Field(
         False, description="Keep the collected frames after a successful adaptation (else they are deleted)."
@@ -332,14 +333,19 @@ class AutoConfig(Section):
     """How ``model.detector: auto`` decides, per camera, whether SARM has learnt it (``service.counting``)."""
 
     min_agreement: float = Field(
-        0.85,
+        0.8,
         gt=0,
         le=1,
         description="AP50 agreement with the teacher (held-back frames, then the audits) a camera's SARM "
-        "weights need to count there.",
+        "weights need to count there. The teacher is not the truth: on the office camera adapted SARMs "
+        "with AP50 0.84-0.86 on the hand labels (the teacher 0.88) agreed with it at 0.76-0.83.",
     )
     max_count_error: float = Field(
-        0.5, ge=0, le=1000, description="Largest mean count difference to the teacher per frame for the same."
+        0.5,
+        ge=0,
+        le=1000,
+        description="Largest mean signed count difference to the teacher per frame (SARM counting too "
+        "many or too few on average; a frame's own noise averages out) for the same.",
     )
     audit_interval_s: float = Field(
         60.0,
@@ -764,6 +770,142 @@ class StoreConfig(Section):
     flush_interval_s: float = Field(1.0, gt=0, le=60, description="Rows are written in one batch this often.")
 
 
+MQTT_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+"""A Home Assistant node id: letters, digits, ``-`` and ``_`` (HA's rule for discovery topic levels)."""
+
+
+def _mqtt_topic_prefix(value: str) -> str:
+    """A topic prefix of MQTT names: no wildcards, no leading ``$`` or ``/``, no trailing or empty level."""
+    if (
+        not value
+        or any(c in value for c in "+#\x00")
+        or value.startswith(("/", "$"))
+        or value.endswith("/")
+        or "//" in value
+    ):
+        raise ValueError("must be a plain MQTT topic: no + or #, no leading $ or /, no empty level")
+    return value
+
+
+class MqttConfig(Section):
+    """MQTT publishing: counts, states and events per camera, Home Assistant discovery (docs/MQTT.md)."""
+
+    enabled: bool = Field(False, description="Publish over MQTT (or: occupancy serve --mqtt HOST:PORT).")
+    host: str = Field("127.0.0.1", min_length=1, description="The broker's host name or IP address.")
+    port: int | None = Field(
+        None, ge=1, le=65535, description="The broker's TCP port; empty: 1883, or 8883 with TLS."
+    )
+    client_id: str | None = Field(
+        None,
+        min_length=1,
+        max_length=128,
+        description="MQTT client id, unique on the broker; empty: the node id (node_id).",
+    )
+    username: str | None = Field(None, min_length=1, description="User name to log in to the broker.")
+    password_file: Path | None = Field(
+        None,
+        description="File whose first line is the broker password (needs username); read at each "
+        "connect, never printed or logged.",
+    )
+    keepalive_s: int = Field(
+        60,
+        ge=5,
+        le=3600,
+        description="Seconds between keep-alive pings; the broker sends the last will "
+        "(offline) when about 1.5 times this passes without a word.",
+    )
+    tls: bool = Field(
+        False, description="Connect with TLS (on by itself when tls_ca_certs or tls_client_cert is set)."
+    )
+    tls_ca_certs: Path | None = Field(
+        None,
+        description="CA certificate(s) (PEM) the broker's certificate must be signed by; empty: the "
+        "system's CAs.",
+    )
+    tls_client_cert: Path | None = Field(
+        None, description="This box's client certificate (PEM), for brokers that require one."
+    )
+    tls_client_key: Path | None = Field(
+        None, description="The private key of tls_client_cert (PEM, without a passphrase)."
+    )
+    tls_insecure: bool = Field(
+        False,
+        description="Accept a broker certificate that does not name the host (the CA check stays); "
+        "refused without TLS. Only for a broker reached by an address its certificate does not list.",
+    )
+    base_topic: Annotated[str, AfterValidator(_mqtt_topic_prefix)] = Field(
+        "occupancy",
+        description="First level(s) of every topic: {base_topic}/status, {base_topic}/{camera}/count ... "
+        "(no + or #, no leading $ or /, no empty level).",
+    )
+    discovery: bool = Field(
+        True, description="Home Assistant MQTT discovery: one device per camera, re-sent when HA starts."
+    )
+    discovery_prefix: Annotated[str, AfterValidator(_mqtt_topic_prefix)] = Field(
+        "homeassistant",
+        description="Home Assistant's discovery prefix (its birth message is {prefix}/status); checked as base_topic.",
+    )
+    node_id: str | None = Field(
+        None,
+        pattern=MQTT_ID.pattern,
+        description="This box in Home Assistant: devices {node_id}_{camera}, unique ids "
+        "{node_id}_{camera}_...; empty: base_topic with '/' as '_'. Boxes sharing a broker need their "
+        "own base_topic (or node_id).",
+    )
+    outbox: int = Field(
+        1000,
+        ge=10,
+        le=1_000_000,
+        description="Events (line crossings, zone visits) kept while the broker is slow or away; past it the "
+        "oldest are dropped and counted in /metrics. Retained states keep only their latest value.",
+    )
+    reconnect_min_s: float = Field(
+        1.0, gt=0, le=60, description="First delay before reconnecting (at most reconnect_max_s)."
+    )
+    reconnect_max_s: float = Field(30.0, gt=0, le=3600, description="Longest delay between reconnects.")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> MqttConfig:
+        if self.password_file is not None and self.username is None:
+            raise located_error(("mqtt", "password_file"), "password_file needs username")
+        if (self.tls_client_cert is None) != (self.tls_client_key is None):
+            given = "tls_client_cert" if self.tls_client_key is None else "tls_client_key"
+            raise located_error(("mqtt", given), "tls_client_cert and tls_client_key go together")
+        if self.tls_insecure and not self.uses_tls:
+            raise located_error(("mqtt", "tls_insecure"), "tls_insecure applies to TLS only (set tls: true)")
+        if self.reconnect_min_s > self.reconnect_max_s:
+            raise located_error(("mqtt", "reconnect_min_s"), "must be at most reconnect_max_s")
+        return self
+
+    @property
+    def uses_tls(self) -> bool:
+        """TLS is on: ``tls``, or a CA or client certificate is given."""
+        return self.tls or self.tls_ca_certs is not None or self.tls_client_cert is not None
+
+    @property
+    def broker_port(self) -> int:
+        """``port``, else 8883 with TLS and 1883 without."""
+        return self.port if self.port is not None else 8883 if self.uses_tls else 1883
+
+    @property
+    def broker_url(self) -> str:
+        """``mqtt://host:port`` or ``mqtts://host:port`` (for logs and health; never credentials)."""
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"{'mqtts' if self.uses_tls else 'mqtt'}://{host}:{self.broker_port}"
+
+    @property
+    def node(self) -> str:
+        """``node_id``, else ``base_topic`` with ``/`` as ``_`` and other characters HA refuses dropped."""
+        if self.node_id is not None:
+            return self.node_id
+        return re.sub(r"[^A-Za-z0-9_-]", "", self.base_topic.replace("/", "_"))[:64] or "occupancy"
+
+    @property
+    def client(self) -> str:
+        """``client_id``, else the node id."""
+        return self.client_id or self.node
+
+
 class DaemonConfig(Section):
     """The whole file."""
 
@@ -775,6 +917,7 @@ class DaemonConfig(Section):
     store: StoreConfig = Field(default_factory=StoreConfig, description="Count history.")
     hls: HlsConfig = Field(default_factory=HlsConfig, description="HLS output.")
     rtsp: RtspConfig = Field(default_factory=RtspConfig, description="RTSP output.")
+    mqtt: MqttConfig = Field(default_factory=MqttConfig, description="MQTT and Home Assistant discovery.")
     data_dir: Path = Field(Path("./occupancy-data"), description="Writable folder for the history database.")
     log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="Log verbosity.")
     adaptation_slots: int = Field(

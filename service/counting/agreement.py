@@ -5,7 +5,9 @@ them, ``window_agreement`` scores SARM with the CEPDOF protocol, the teacher's b
 those at or over the teacher's counting threshold are people, those between its floor and that
 threshold are ignored (neither a miss nor a false box), exactly as ``occupancy adapt`` labels the
 held-back frames whose agreement proves a camera. The count error is the mean absolute difference of
-the two counts per frame, each at its own counting threshold.
+the two counts per frame, each at its own counting threshold; a SARM box on one the teacher was unsure
+of counts on neither side (``models.eval.evaluate``), so the teacher's doubt is not held against SARM
+either way (on the office camera the teacher is unsure of 3-9 boxes a frame).
 
 The teacher is not always the better detector: on real frames made dark and noisy the plain teacher
 fell from AP50 0.96 to 0.48 while an adapted SARM kept 0.66 (issue 27's camera). Its low-light input
@@ -87,7 +89,6 @@ def window_agreement(
     images: list[ImageRecord] = []
     truth: dict[str | int, list[GroundTruth]] = {}
     detections: list[DetectionRecord] = []
-    errors = []
     for i, frame in enumerate(frames):
         images.append(ImageRecord(i, f"{i}.jpg", 1, 1))
         keep = frame.teacher_scores >= teacher_floor
@@ -99,14 +100,8 @@ def window_agreement(
             DetectionRecord(i, box.astype(np.float64), float(score))
             for box, score in zip(frame.sarm_boxes, frame.sarm_scores, strict=True)
         ]
-        errors.append(
-            abs(
-                int((frame.sarm_scores >= sarm_conf).sum())
-                - int((frame.teacher_scores >= teacher_conf).sum())
-            )
-        )
     result = evaluate(Dataset(images, truth), detections, conf=sarm_conf)
-    return Agreement(result.ap50, float(np.mean(errors)), len(frames))
+    return Agreement(result.ap50, result.count_mae, len(frames), result.count_bias)
 
 
 def teacher_unreliable(image: np.ndarray, *, min_brightness: float, max_noise: float) -> str | None:

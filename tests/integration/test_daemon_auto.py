@@ -42,7 +42,9 @@ print(json.dumps({"weights": sys.argv[2], "before": before, "after": after, "hol
 
 
 def adapt_with(grid: Path, ap50: float):  # type: ignore[no-untyped-def]
-    def command(frames: Path, init: Path, out: Path, work: Path, cfg: AdaptationConfig) -> list[str]:
+    def command(
+        frames: Path, init: Path, out: Path, work: Path, cfg: AdaptationConfig, until: object = None
+    ) -> list[str]:
         return [sys.executable, "-c", ADAPT.replace("AP50", str(ap50)), str(grid), str(out)]
 
     return command
@@ -105,7 +107,7 @@ def test_a_camera_learns_with_the_teacher_is_proven_and_stays_proven_after_a_res
         )
         doc = counting_doc(daemon)
         assert doc["detector"] == "sarm" and doc["phase"] == "proven"
-        assert doc["agreement"] == {"ap50": 0.95, "count_error": 0.1, "frames": 4}
+        assert doc["agreement"] == {"ap50": 0.95, "count_error": 0.1, "count_bias": 0.0, "frames": 4}
         assert wait_until(
             lambda: cam.counts.latest is not None and cam.counts.latest.count == 16, 30
         )  # SARM's grid
@@ -161,7 +163,7 @@ def test_weights_short_of_the_bar_keep_the_camera_learning_with_the_teacher(
         assert daemon.pipeline.detect.passes == 0  # SARM never counted it
         doc = counting_doc(daemon)
         assert doc["detector"] == "teacher" and doc["phase"] == "learning"
-        assert "needs 0.85" in str(doc["reason"])
+        assert "needs 0.8" in str(doc["reason"])
 
 
 def test_a_teacher_that_does_not_load_leaves_sarm_counting_and_health_degraded(

@@ -153,13 +153,22 @@ def test_counting_metrics_use_the_confidence_threshold() -> None:
     dt = dets(("a", A, 0.9), ("a", B, 0.8), ("a", FAR, 0.6), ("a", FAR, 0.1), ("b", A, 0.2), ("c", B, 0.9))
     r = evaluate(gt, dt, conf=0.5)
     counts = {e.image_id: (e.gt_count, e.dt_count) for e in r.per_image}
-    assert counts == {"a": (3 - 1, 3), "b": (1, 0), "c": (0, 1)}
-    errors = np.array([1, -1, 1])
-    assert r.count_mae == pytest.approx(1.0)
+    # c's detection matched the ignored gt: it counts on neither side, as in AP
+    assert counts == {"a": (3 - 1, 3), "b": (1, 0), "c": (0, 0)}
+    errors = np.array([1, -1, 0])
+    assert r.count_mae == pytest.approx(2 / 3)
     assert r.count_rmse == pytest.approx(math.sqrt((errors**2).mean()))
-    assert r.count_exact == 0.0 and r.count_bias == pytest.approx(1 / 3)
-    assert (r.tp, r.fp, r.fn) == (2, 1, 1)  # c's detection matched the ignored gt
+    assert r.count_exact == pytest.approx(1 / 3) and r.count_bias == pytest.approx(0.0)
+    assert (r.tp, r.fp, r.fn) == (2, 1, 1)
     assert r.f1 == pytest.approx(2 * 2 / (2 * 2 + 1 + 1))
+    assert r.count_errors_at(0.5).tolist() == errors.tolist()
+    assert r.count_errors_at(0.15).tolist() == [1, 0, 0]  # b's 0.2 box now counts; a's 0.1 one not yet
+
+
+def test_a_detection_beside_an_ignored_box_still_counts() -> None:
+    gt = make_dataset({"a": [A, (B, {"ignore": True})]})
+    r = evaluate(gt, dets(("a", A, 0.9), ("a", B, 0.8), ("a", FAR, 0.7)), conf=0.5)
+    assert (r.per_image[0].gt_count, r.per_image[0].dt_count) == (1, 2)  # FAR is a false box
 
 
 def test_the_pair_pre_filter_never_underestimates() -> None:
@@ -176,3 +185,23 @@ def test_the_pair_pre_filter_never_underestimates() -> None:
     bound = _overlap_upper_bound(a, b, crowd)
     assert (bound >= exact - 1e-9).all()
     assert (exact > 0.5).sum() > 100 and (bound < 0.5).sum() > 100  # both sides exercised
+
+
+def test_cross_fitted_counts_take_each_half_at_the_other_halfs_threshold() -> None:
+    from models.train.validate import cross_fitted_count_errors
+
+    # four frames of one person; the detector's score for it is 0.9 on frames 0 and 2, 0.3 on 1 and 3
+    gt = make_dataset({i: [A] for i in range(4)})
+    r = evaluate(gt, dets(*((i, A, 0.9 if i % 2 == 0 else 0.3) for i in range(4))), conf=0.5)
+    assert r.count_errors_at(0.5).tolist() == [0, -1, 0, -1]
+    # frames 0 and 2 fit every threshold up to 0.9; frames 1 and 3 only those up to 0.3: each half is
+    # counted at the lowest threshold the other half fits best (ties to the lower), which is 0.05
+    errors = cross_fitted_count_errors(r, thresholds=(0.05, 0.5, 0.95))
+    assert errors.tolist() == [0, 0, 0, 0]
+    far = evaluate(
+        gt, dets(*((i, A, 0.9 if i % 2 == 0 else 0.3) for i in range(4)), *((i, FAR, 0.6) for i in (1, 3)))
+    )
+    # frames 1 and 3 also have a false box at 0.6: they fit best at 0.95 (count 0, error -1) or 0.5
+    # (count 1: the false box, error 0): 0.5; so frames 0 and 2 are counted at 0.5 (error 0), and
+    # frames 0 and 2 fit best at 0.05 (error 0), at which frames 1 and 3 count 2 (error +1)
+    assert cross_fitted_count_errors(far, thresholds=(0.05, 0.5, 0.95)).tolist() == [0, 1, 0, 1]

@@ -163,3 +163,16 @@ def test_too_few_frames_without_near_duplicates_asks_for_more_frames() -> None:
 def test_adapt_missing_source_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["adapt", "--source", str(tmp_path / "nope"), "--out", str(tmp_path / "o.pt")]) == 2
     assert "no such file or folder" in capsys.readouterr().err
+
+
+def test_an_adaptation_study_run_reads_as_a_name_and_typed_fields() -> None:
+    from models.train.adapt_study import parse_run
+
+    assert parse_run("fast:lr=0.01,freeze_blocks=0,optimizer=adamw") == (
+        "fast",
+        {"lr": 0.01, "freeze_blocks": 0, "optimizer": "adamw"},
+    )
+    assert parse_run("base") == ("base", {})
+    for bad in (":lr=1", "x:lr"):
+        with pytest.raises(ValueError, match=r"name|key=value"):
+            parse_run(bad)

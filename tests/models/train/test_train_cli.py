@@ -133,6 +133,22 @@ def test_a_budget_spent_before_training_starts_still_gives_weights(
     assert load_weights(result.weights)[1].variant == "sarm-tiny"
 
 
+def test_validation_every_few_epochs_and_always_at_the_last(drawn_dataset: Path, tmp_path: Path) -> None:
+    train(tiny_config(drawn_dataset, tmp_path, epochs=5, val_every=2), progress=False)
+    validated = [r["epoch"] for r in rows(tmp_path / "metrics.csv") if r["val_ap50"] != "nan"]
+    assert validated == ["1", "2", "4", "5"]  # the first (there are no weights yet), every second, the last
+
+
+def test_a_reached_target_ends_the_run_after_two_validations_in_a_row(
+    drawn_dataset: Path, tmp_path: Path
+) -> None:
+    reachable = tiny_config(drawn_dataset, tmp_path / "reached", epochs=6, until_ap50=1e-6)
+    result = train(reachable, progress=False)
+    assert result.epochs_done == 2 and result.best_epoch in (1, 2)
+    never = tiny_config(drawn_dataset, tmp_path / "never", epochs=3, until_ap50=0.5, until_count_mae=-1.0)
+    assert train(never, progress=False).epochs_done == 3  # a count error under 0 is never reached
+
+
 def test_init_fine_tunes_from_weights_with_the_frozen_blocks_fixed(
     tiny_run: Path, drawn_dataset: Path, tmp_path: Path
 ) -> None:

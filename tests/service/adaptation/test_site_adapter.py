@@ -55,7 +55,9 @@ def test_collector_skips_near_duplicates_and_resumes_from_disk(tmp_path: Path) -
 
 
 def _program(code: str):  # type: ignore[no-untyped-def]
-    def command(frames: Path, init: Path, out: Path, work: Path, cfg: AdaptationConfig) -> list[str]:
+    def command(
+        frames: Path, init: Path, out: Path, work: Path, cfg: AdaptationConfig, until: object = None
+    ) -> list[str]:
         return [sys.executable, "-c", code.replace("OUT", str(out)).replace("INIT", str(init))]
 
     return command

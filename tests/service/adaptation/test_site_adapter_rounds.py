@@ -4,6 +4,7 @@ left behind ended at the next start. The children are real programs (this interp
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -32,8 +33,11 @@ print(json.dumps({"weights": "OUT", "before": before, "after": after, "holdout_f
 
 
 def program(code: str):  # type: ignore[no-untyped-def]
-    def command(frames: Path, init: Path, out: Path, work: Path, cfg: AdaptationConfig) -> list[str]:
-        return [sys.executable, "-c", code.replace("OUT", str(out)).replace("INIT", str(init))]
+    def command(
+        frames: Path, init: Path, out: Path, work: Path, cfg: AdaptationConfig, until: object = None
+    ) -> list[str]:
+        code_here = code.replace("OUT", str(out)).replace("INIT", str(init)).replace("FRAMES", str(frames))
+        return [sys.executable, "-c", code_here]
 
     return command
 
@@ -132,6 +136,39 @@ AP50, MAE = (0.7, 1.0) if n == 1 else (0.92, 0.2)
             "adapted weights short of the bar" in events
             and "adapted weights agree with the teacher" in events
         )
+    finally:
+        adapter.stop()
+        camera.close()
+
+
+def test_the_next_rounds_frames_are_collected_while_a_round_adapts(tmp_path: Path) -> None:
+    """A round short of the bar is followed by the next on frames kept while it ran, at once."""
+    log = tmp_path / "rounds.jsonl"
+    code = (
+        f"""
+import json, pathlib, time
+log = pathlib.Path({str(log)!r})
+n = len(log.read_text().splitlines()) + 1 if log.exists() else 1
+frames = sorted(p.stat().st_mtime for p in pathlib.Path("FRAMES").glob("frame_*.jpg"))
+time.sleep(1.5)  # the adapter keeps the next round's frames meanwhile
+with log.open("a") as fh:
+    fh.write(json.dumps({{"round": n, "frames": frames, "ended": time.time()}}) + "\\n")
+AP50, MAE = (0.7, 1.0) if n == 1 else (0.92, 0.2)
+"""
+        + SUMMARY
+    )
+    adapter, camera = adapter_for(tmp_path, code, min_gain=0.0)
+    counting = CameraCounting("cam0", AutoConfig(), adapter.folder, sarm_conf=0.3, teacher_conf=0.35,
+                              teacher_floor=0.2)  # fmt: skip
+    adapter.counting = counting
+    try:
+        adapter.start(camera.hub, camera.mailbox, lambda path: path, lambda detector: None)
+        assert wait_until(lambda: counting.phase is CountingPhase.PROVEN, 90), counting.status
+        first, second = (json.loads(line) for line in log.read_text().splitlines())
+        assert len(first["frames"]) == len(second["frames"]) == 4
+        assert max(second["frames"]) < first["ended"]  # all kept while round 1 was still adapting
+        assert min(second["frames"]) > max(first["frames"])  # fresh ones, not round 1's
+        assert not list((adapter.folder / "frames-next").glob("*.jpg"))  # proven: none kept for later
     finally:
         adapter.stop()
         camera.close()

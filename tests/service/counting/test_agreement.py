@@ -27,7 +27,7 @@ def test_identical_boxes_agree_fully_and_a_missed_person_costs_ap_and_count() ->
     missed = frame(PEOPLE[:2], [0.9, 0.8], PEOPLE, [0.9, 0.9, 0.9])
     worse = window_agreement([same, missed], sarm_conf=0.5, teacher_conf=0.35)
     assert worse.ap50 is not None and worse.ap50 < 0.9
-    assert worse.count_error == pytest.approx(0.5)
+    assert worse.count_error == pytest.approx(0.5) and worse.count_bias == pytest.approx(-0.5)
 
 
 def test_teacher_boxes_under_its_threshold_are_ignored_not_missed() -> None:
@@ -39,6 +39,8 @@ def test_teacher_boxes_under_its_threshold_are_ignored_not_missed() -> None:
         a = window_agreement([f], sarm_conf=0.75, teacher_conf=0.35, teacher_floor=0.2)
         assert a.ap50 == pytest.approx(1.0)
     assert window_agreement([unsure], sarm_conf=0.5, teacher_conf=0.35).count_error == 0
+    # SARM finding the unsure one counts on neither side either
+    assert window_agreement([found], sarm_conf=0.5, teacher_conf=0.35, teacher_floor=0.2).count_error == 0
 
 
 def test_an_audit_frame_survives_its_json_form() -> None:

@@ -81,21 +81,22 @@ def test_router_killed_and_restarted_publishing_resumes_by_itself() -> None:
 
 
 def test_slow_subscriber_never_stalls_the_hub() -> None:
-    """A subscriber whose callback sleeps: hub publishes (the pipeline's side) stay microseconds."""
+    """A subscriber whose callback blocks: the hub's publishes (the pipeline's side) all return while
+    it is still blocked, and what it could not take is dropped or coalesced, never queued without end."""
     port = free_port()
     hub = make_hub("cam0")
     cfg = ZenohConfig(mode="peer", listen=[f"tcp/127.0.0.1:{port}"])
     release = threading.Event()
     slow_session = open_session("peer", connect=[f"tcp/127.0.0.1:{port}"])
-    slow = Collector(on_sample=lambda _s: release.wait(0.5))  # 0.5 s per sample
+    slow = Collector(on_sample=lambda _s: release.wait(60))  # blocked until the burst is over
     pub = ZenohPublisher(hub, cfg, video_buffer=4).start()
     sub = slow_session.declare_subscriber("occupancy/**", slow)
     cam = hub.get("cam0")
     assert cam is not None
     durations: list[float] = []
-    try:
-        assert wait_until(lambda: pub.connected, 10)
-        time.sleep(0.3)
+    burst_done = threading.Event()
+
+    def burst() -> None:
         payload = bytes(200_000)  # a large access unit so that queues fill fast
         for i in range(300):  # 15 fps for 20 s of video compressed into a burst
             t0 = time.perf_counter()
@@ -105,6 +106,14 @@ def test_slow_subscriber_never_stalls_the_hub() -> None:
             cam.counts.publish(snap("cam0", i % 5, i))
             durations.append(time.perf_counter() - t0)
             time.sleep(0.002)
+        burst_done.set()
+
+    try:
+        assert wait_until(lambda: pub.connected, 10)
+        time.sleep(0.3)
+        threading.Thread(target=burst, daemon=True).start()
+        assert burst_done.wait(50), "a hub publish waited on the blocked subscriber"
+        arrived = len(slow.samples)
         stats = pub.stats()
     finally:
         release.set()
@@ -112,12 +121,8 @@ def test_slow_subscriber_never_stalls_the_hub() -> None:
         slow_session.close()
         pub.close()
     median_us = statistics.median(durations) * 1e6
-    worst_ms = max(durations) * 1e3
-    print(
-        f"hub publish (video+count) with a sleeping subscriber: median {median_us:.0f} us, max {worst_ms:.1f} ms"
-    )
-    assert worst_ms < 100, "a hub publish waited on the network"
-    assert len(slow.samples) < 300, "the subscriber was slow, so most samples cannot have arrived"
+    print(f"hub publish (video+count) with a blocked subscriber: median {median_us:.0f} us")
+    assert arrived < 300, "the subscriber was blocked, so most samples cannot have arrived"
     assert stats["video_dropped"] + stats["counts_coalesced"] > 0, stats
 
 

@@ -209,8 +209,14 @@ def test_status_carries_the_counting_object_and_goes_out_again_when_it_changes()
     assert first["counting"]["phase"] == "learning" and first["counting"]["agreement"] == {
         "ap50": None,
         "count_error": None,
+        "count_bias": None,
         "frames": 0,
     }
     last = docs[-1]
     assert last["state"] == "streaming" and last["counting"]["detector"] == "sarm"
-    assert last["counting"]["agreement"] == {"ap50": 0.93, "count_error": 0.2, "frames": 30}
+    assert last["counting"]["agreement"] == {
+        "ap50": 0.93,
+        "count_error": 0.2,
+        "count_bias": None,
+        "frames": 30,
+    }

@@ -1,0 +1,165 @@
+"""Fine-tuning settings of site adaptation compared on a real camera: ``python -m models.train.adapt_study``.
+
+The office camera's frames (``../shared/data/real/unlabelled/office``; never copied into the project)
+are labelled once by the teacher, as ``occupancy adapt`` labels them (frames 6-14 left out, every
+fifth of the rest held back; cached in ``--work``), then each ``--run NAME:key=value,...`` fine-tunes
+the shipped SARM weights on them for ``--epochs`` epochs with those ``TrainConfig`` fields changed
+from ``occupancy adapt``'s settings. For each run it prints one JSON line: the agreement with the
+teacher on the held-back frames (AP50, AP, cross-fitted count error and bias, as ``adapt``
+measures them) and the figures against the hand labels of frames 6, 10 and 14,
+lit and darkened (``models.teacher.measure``). Epochs, not minutes, make runs comparable on a busy
+machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import re
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from models.teacher.measure import AP_FLOOR, DEFAULT_REAL, measure, real_frames
+
+LEFT_OUT = range(6, 15)
+"""Office frames never trained on: the hand-labelled 6, 10 and 14 and their neighbours."""
+
+
+def parse_run(text: str) -> tuple[str, dict[str, Any]]:
+    """``"lr1e-2:lr=0.01,freeze_blocks=0"`` -> ``("lr1e-2", {"lr": 0.01, "freeze_blocks": 0})``."""
+    name, _, fields = text.partition(":")
+    if not name:
+        raise ValueError(f"{text!r}: a run needs a name before ':'")
+    out: dict[str, Any] = {}
+    for item in filter(None, fields.split(",")):
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"{text!r}: {item!r} is not key=value")
+        try:
+            out[key.strip()] = ast.literal_eval(value.strip())
+        except (ValueError, SyntaxError):
+            out[key.strip()] = value.strip()
+    return name, out
+
+
+def label_once(real: Path, work: Path) -> Path:
+    """The teacher's labels of the office frames in ``work/labels/{train,holdout}`` (made once)."""
+    import cv2
+
+    from models.teacher import TeacherConfig, load_teacher
+    from models.teacher.labels import label_frames
+    from models.train.adapt import AdaptConfig, split_holdout
+
+    labels = work / "labels"
+    if (labels / "holdout" / "annotations.json").is_file():
+        return labels
+    office = real / "unlabelled" / "office"
+    number = {p: int(re.findall(r"\d+", p.stem)[0]) for p in office.glob("frame_*.jpg")}
+    files = sorted((p for p in number if number[p] not in LEFT_OUT), key=number.__getitem__)
+    if len(files) < 10:
+        raise SystemExit(f"{office}: too few frames ({len(files)}); it needs ../shared/data/real")
+    train, held = split_holdout(files, AdaptConfig().holdout)
+    teacher = load_teacher(conf_threshold=AdaptConfig().floor)
+
+    def frames(items: list[Path]) -> Iterator[tuple[str, np.ndarray]]:
+        for path in items:
+            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if image is None:
+                raise SystemExit(f"{path}: cannot read the image")
+            yield path.stem, image
+
+    for part, items in (("train", train), ("holdout", held)):
+        label_frames(
+            teacher,
+            frames(items),
+            labels / part,
+            conf=TeacherConfig().conf_threshold,
+            floor=AdaptConfig().floor,
+        )
+    return labels
+
+
+def run_one(
+    name: str, fields: dict[str, Any], labels: Path, work: Path, epochs: int, real: Path
+) -> dict[str, Any]:
+    """Fine-tune with ``fields`` changed and measure (see the module docstring)."""
+    from models.detector import DEFAULT_WEIGHTS, load_detector
+    from models.train.adapt import FREEZE_BLOCKS, AdaptConfig, agreement
+    from models.train.loop import TrainConfig, train
+    from models.weights import load_weights
+
+    init = Path(fields.pop("init", DEFAULT_WEIGHTS))
+    _, meta = load_weights(init)
+    config = meta.recipe.get("config", {}) if isinstance(meta.recipe, dict) else {}
+    adapt = AdaptConfig()
+    cfg = TrainConfig(
+        data=[str(labels / "train")],
+        val=str(labels / "holdout"),
+        out=str(work / "runs" / name),
+        variant=meta.variant,
+        attention=meta.attention,
+        input_size=meta.input_size,
+        batch=adapt.batch,
+        epochs=epochs,
+        lr=adapt.lr,
+        warmup_steps=adapt.warmup_steps,
+        pretrained=False,
+        init=str(init),
+        freeze_blocks=FREEZE_BLOCKS.get(meta.variant, 0),
+        low_light=adapt.low_light,
+        nms_iou=meta.nms_threshold,
+        anchor_ratio=config.get("anchor_ratio"),
+        conf_target=config.get("conf_target", "one"),
+        seed=adapt.seed,
+        command="python -m models.train.adapt_study",
+    )
+    cfg = replace(cfg, **fields)
+    started = time.monotonic()
+    result = train(cfg, progress=False)
+    held = agreement(result.weights, labels / "holdout")
+    conf = held["conf"]
+    sarm = load_detector(result.weights)
+    sarm.conf_threshold = AP_FLOOR
+    office = [f for f in real_frames(real) if "office" in f.groups]
+    lit = measure(sarm.detect, office, conf=conf)["office"]
+    dark = measure(sarm.detect, office, conf=conf, dark=True)["office"]
+    keys = ("ap50", "ap", "count_mae", "count_bias")
+    return {
+        "run": name,
+        "changed": fields,
+        "epochs": result.epochs_done,
+        "best_epoch": result.best_epoch,
+        "seconds": round(time.monotonic() - started),
+        "teacher_held_back": {k: round(held[k], 3) for k in (*keys, "conf")},
+        "hand_labels": {k: round(lit[k], 3) for k in keys},
+        "hand_labels_dark": {k: round(dark[k], 3) for k in keys},
+        "settings": {k: v for k, v in asdict(cfg).items() if k in ("lr", "freeze_blocks", "batch", "epochs")},
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description="site adaptation's fine-tuning settings on a real camera")
+    parser.add_argument("--real", type=Path, default=DEFAULT_REAL, help="the real frames' folder")
+    parser.add_argument("--work", type=Path, required=True, help="labels and runs are kept here")
+    parser.add_argument("--epochs", type=int, default=40, help="epochs of each run (40)")
+    parser.add_argument(
+        "--run", action="append", required=True, metavar="NAME:key=value,...", help="one run (repeatable)"
+    )
+    args = parser.parse_args(argv)
+    try:
+        runs = [parse_run(text) for text in args.run]
+    except ValueError as err:
+        parser.error(str(err))
+    labels = label_once(args.real, args.work)
+    for name, fields in runs:
+        print(json.dumps(run_one(name, fields, labels, args.work, args.epochs, args.real)), flush=True)
+
+
+if __name__ == "__main__":
+    main()
