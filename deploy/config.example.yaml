@@ -77,8 +77,9 @@ model:                            # the detector (SARM rotated-YOLO + ONMS)
   detector: auto                  # auto: the teacher counts a camera while SARM learns it, then SARM
                                   # (audited); sarm | teacher: one detector only
   auto:                           # how auto decides (service.counting)
-    min_agreement: 0.85           # AP50 agreement with the teacher SARM needs on a camera to count it
-    max_count_error: 0.5          # and at most this mean count difference a frame
+    min_agreement: 0.8            # AP50 agreement with the teacher SARM needs on a camera to count it
+    max_count_error: 0.5          # and SARM counting at most this many too many or too few a frame on average
+    max_count_mae: 1.0            # and at most this mean absolute count difference a frame
     audit_interval_s: 60          # a proven camera: the teacher checks one frame this often
     audit_window: 30              # the rolling agreement is over this many checks
     teacher_hz: 0.5               # teacher passes a second per learning camera (the rest: adaptation)

@@ -27,7 +27,7 @@ import time
 from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import cv2
 import numpy as np
@@ -35,6 +35,9 @@ import torch
 
 from models.errors import DataError
 from models.weights import WeightsMeta, load_weights, save_weights
+
+if TYPE_CHECKING:
+    from models.train.loop import TrainConfig
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -222,6 +225,43 @@ def agreement(weights: Path, holdout_dir: Path, *, conf: float | None = None) ->
     }
 
 
+def fine_tuning_config(
+    init: Path, train_dir: Path, holdout_dir: Path, out: Path, cfg: AdaptConfig, train_frames: int
+) -> TrainConfig:
+    """The ``TrainConfig`` that fine-tunes the weights file ``init`` on ``train_dir``'s labelled frames
+    (``train_frames`` of them), checked on ``holdout_dir``, within ``cfg.minutes``: the network and
+    its loss as the weights were trained, the settings of ``cfg``."""
+    from models.train.loop import TrainConfig
+
+    _, meta = load_weights(init)
+    config = meta.recipe.get("config", {}) if isinstance(meta.recipe, dict) else {}
+    return TrainConfig(
+        data=[str(train_dir)],
+        val=str(holdout_dir),
+        out=str(out),
+        variant=meta.variant,
+        attention=meta.attention,
+        input_size=meta.input_size,
+        batch=min(cfg.batch, max(1, train_frames)),
+        epochs=10_000,
+        lr=cfg.lr,
+        warmup_steps=cfg.warmup_steps,
+        pretrained=False,
+        init=str(init),
+        freeze_blocks=FREEZE_BLOCKS.get(meta.variant, 0),
+        low_light=cfg.low_light,
+        nms_iou=meta.nms_threshold,
+        anchor_ratio=config.get("anchor_ratio"),
+        conf_target=config.get("conf_target", "one"),
+        seed=cfg.seed,
+        threads=cfg.threads,
+        max_minutes=cfg.minutes,
+        val_every=max(1, math.ceil(cfg.val_images / max(1, train_frames))),
+        until_ap50=cfg.until_ap50,
+        command="occupancy adapt",
+    )
+
+
 def adapt(
     frames: Iterable[tuple[str, np.ndarray]],
     init: Path,
@@ -242,7 +282,7 @@ def adapt(
 
     from models.teacher import TeacherConfig, load_teacher
     from models.teacher.labels import label_frames
-    from models.train.loop import TrainConfig, train
+    from models.train.loop import train
 
     _, init_meta = load_weights(init)
     kept, skipped = distinct_frames(frames, max_frames=cfg.max_frames, min_change=cfg.min_change)
@@ -267,32 +307,7 @@ def adapt(
     before = agreement(init, work / "holdout", conf=init_meta.conf_threshold)
     log.info("before adapting: %s", before)
 
-    config = init_meta.recipe.get("config", {}) if isinstance(init_meta.recipe, dict) else {}
-    tcfg = TrainConfig(
-        data=[str(work / "train")],
-        val=str(work / "holdout"),
-        out=str(work / "run"),
-        variant=init_meta.variant,
-        attention=init_meta.attention,
-        input_size=init_meta.input_size,
-        batch=min(cfg.batch, max(1, len(train_frames))),
-        epochs=10_000,
-        lr=cfg.lr,
-        warmup_steps=cfg.warmup_steps,
-        pretrained=False,
-        init=str(init),
-        freeze_blocks=FREEZE_BLOCKS.get(init_meta.variant, 0),
-        low_light=cfg.low_light,
-        nms_iou=init_meta.nms_threshold,
-        anchor_ratio=config.get("anchor_ratio"),
-        conf_target=config.get("conf_target", "one"),
-        seed=cfg.seed,
-        threads=cfg.threads,
-        max_minutes=cfg.minutes,
-        val_every=max(1, math.ceil(cfg.val_images / max(1, len(train_frames)))),
-        until_ap50=cfg.until_ap50,
-        command="occupancy adapt",
-    )
+    tcfg = fine_tuning_config(init, work / "train", work / "holdout", work / "run", cfg, len(train_frames))
     trained = train(tcfg, progress=progress)
     after = agreement(trained.weights, work / "holdout")
     log.info("after adapting: %s", after)

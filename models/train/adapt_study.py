@@ -90,35 +90,15 @@ def run_one(
 ) -> dict[str, Any]:
     """Fine-tune with ``fields`` changed and measure (see the module docstring)."""
     from models.detector import DEFAULT_WEIGHTS, load_detector
-    from models.train.adapt import FREEZE_BLOCKS, AdaptConfig, agreement
-    from models.train.loop import TrainConfig, train
-    from models.weights import load_weights
+    from models.train.adapt import AdaptConfig, agreement, fine_tuning_config
+    from models.train.loop import train
 
     init = Path(fields.pop("init", DEFAULT_WEIGHTS))
-    _, meta = load_weights(init)
-    config = meta.recipe.get("config", {}) if isinstance(meta.recipe, dict) else {}
-    adapt = AdaptConfig()
-    cfg = TrainConfig(
-        data=[str(labels / "train")],
-        val=str(labels / "holdout"),
-        out=str(work / "runs" / name),
-        variant=meta.variant,
-        attention=meta.attention,
-        input_size=meta.input_size,
-        batch=adapt.batch,
-        epochs=epochs,
-        lr=adapt.lr,
-        warmup_steps=adapt.warmup_steps,
-        pretrained=False,
-        init=str(init),
-        freeze_blocks=FREEZE_BLOCKS.get(meta.variant, 0),
-        low_light=adapt.low_light,
-        nms_iou=meta.nms_threshold,
-        anchor_ratio=config.get("anchor_ratio"),
-        conf_target=config.get("conf_target", "one"),
-        seed=adapt.seed,
-        command="python -m models.train.adapt_study",
+    cfg = fine_tuning_config(
+        init, labels / "train", labels / "holdout", work / "runs" / name, AdaptConfig(), 43
     )
+    cfg = replace(cfg, epochs=epochs, max_minutes=None, val_every=1, until_ap50=None,
+                  command="python -m models.train.adapt_study")  # fmt: skip
     cfg = replace(cfg, **fields)
     started = time.monotonic()
     result = train(cfg, progress=False)

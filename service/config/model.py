@@ -347,6 +347,15 @@ class AutoConfig(Section):
         description="Largest mean signed count difference to the teacher per frame (SARM counting too "
         "many or too few on average; a frame's own noise averages out) for the same.",
     )
+    max_count_mae: float = Field(
+        1.0,
+        ge=0,
+        le=1000,
+        description="Largest mean absolute count difference to the teacher per frame for the same: on the "
+        "office camera weights that passed the two bars above with an absolute difference of 1.2-1.3 "
+        "counted the hand-labelled frames worse than the teacher (error 1.3-2.0 a frame against its "
+        "0.5-0.7).",
+    )
     audit_interval_s: float = Field(
         60.0,
         gt=0,

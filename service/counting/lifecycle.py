@@ -57,13 +57,17 @@ def passes(agreement: Agreement, cfg: AutoConfig) -> bool:
     pass. The bias, not the absolute error, because the teacher's own count is noisy frame to frame:
     on the office camera's held-back frames its confident count went 5-9 for a room of 7-8 people, and
     an adapted SARM that counted the hand-labelled frames as well as the teacher (error 0.67 a frame
-    each) differed from it by 1.6 a frame, the same at every point of its training."""
+    each) differed from it by 1.6 a frame, the same at every point of its training. The absolute error
+    is still bounded, more loosely (``max_count_mae``): weights that passed on bias alone at 1.2-1.3
+    counted the hand-labelled frames worse than the teacher did."""
     count = agreement.count_bias if agreement.count_bias is not None else agreement.count_error
     return (
         agreement.ap50 is not None
         and count is not None
+        and agreement.count_error is not None
         and agreement.ap50 >= cfg.min_agreement
         and abs(count) <= cfg.max_count_error
+        and agreement.count_error <= cfg.max_count_mae
     )
 
 

@@ -38,8 +38,9 @@ def test_a_camera_learns_with_the_teacher_until_its_adapted_weights_agree(tmp_pa
     assert c.status.agreement.ap50 == 0.70 and "needs 0.8" in c.status.reason
     assert not c.adapted(Agreement(0.95, 0.8, 10))  # no bias measured: the count error, over 0.5
     assert not c.adapted(Agreement(0.95, 1.4, 10, count_bias=-0.9))  # SARM counts 0.9 too few a frame
-    assert not c.passes(Agreement(0.95, 1.6, 10, count_bias=0.6))
-    assert c.passes(Agreement(0.95, 1.6, 10, count_bias=-0.2))  # noisy frames, no bias: passes
+    assert not c.passes(Agreement(0.95, 0.8, 10, count_bias=0.6))
+    assert c.passes(Agreement(0.95, 0.9, 10, count_bias=-0.2))  # some noise, no bias: passes
+    assert not c.passes(Agreement(0.95, 1.6, 10, count_bias=-0.2))  # too noisy (max_count_mae 1.0)
 
     assert c.adapted(Agreement(0.91, 0.2, 10))
     assert c.phase is CountingPhase.PROVEN and not c.uses_teacher and c.status.detector == "sarm"
