@@ -190,6 +190,10 @@ def make_optimizer(model: nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
     raise DataError("--optimizer", "", f"unknown optimizer {cfg.optimizer!r}; expected sgd or adamw")
 
 
+VALIDATION_COLUMNS = ("val_ap", "val_ap50", "val_count_mae", "val_conf")
+"""The metrics columns a validation fills (NaN in an epoch that was not validated)."""
+
+
 def _validation_row(v: Validation) -> dict[str, Any]:
     return {
         "val_ap": v.result.ap if v.result.ap is not None else math.nan,
@@ -345,26 +349,23 @@ def train(
             or (deadline is not None and time.monotonic() >= deadline)
             or (stop_after is not None and epochs_done >= stop_after)
         )
+        trained = {
+            "epoch": epochs_done,
+            "step": step,
+            "lr": optimizer.param_groups[0]["lr"],
+            **{k: total / max(n_batches, 1) for k, total in sums.items()},
+            "images_per_s": n_images / max(train_s, 1e-9),
+        }
         if not last and epochs_done % max(cfg.val_every, 1) and best["epoch"] >= 0:
-            elapsed = round(prior_s + time.monotonic() - started, 1)
-            epoch_rows.append(
-                _unvalidated_row(epochs_done, step, optimizer, sums, n_batches, n_images, train_s, elapsed)
-            )
+            elapsed = prior_s + time.monotonic() - started
+            row = {**trained, "elapsed_s": round(elapsed, 1), **dict.fromkeys(VALIDATION_COLUMNS, math.nan)}
+            epoch_rows.append({**row, "truncated": 0})
             epoch_log.append(epoch_rows[-1])
             continue
         eval_model = ema.module if ema is not None else model
         v = validate(eval_model, val_set, device=device, batch_size=cfg.batch, nms_iou=cfg.nms_iou)
         elapsed = prior_s + time.monotonic() - started
-        row = {
-            "epoch": epochs_done,
-            "step": step,
-            "lr": optimizer.param_groups[0]["lr"],
-            **{k: s / max(n_batches, 1) for k, s in sums.items()},
-            "images_per_s": n_images / max(train_s, 1e-9),
-            "elapsed_s": round(elapsed, 1),
-            **_validation_row(v),
-            "truncated": int(truncated),
-        }
+        row = {**trained, "elapsed_s": round(elapsed, 1), **_validation_row(v), "truncated": int(truncated)}
         epoch_log.append(row)
         epoch_rows.append(row)
         log.info(
@@ -447,29 +448,6 @@ def _reaches_target(v: Validation, cfg: TrainConfig) -> bool:
     return (cfg.until_ap50 is None or (ap50 is not None and ap50 >= cfg.until_ap50)) and (
         cfg.until_count_mae is None or (mae is not None and mae <= cfg.until_count_mae)
     )
-
-
-def _unvalidated_row(
-    epoch: int,
-    step: int,
-    optimizer: torch.optim.Optimizer,
-    sums: dict[str, float],
-    batches: int,
-    images: int,
-    train_s: float,
-    elapsed_s: float,
-) -> dict[str, Any]:
-    """The metrics row of an epoch that was not validated (``val_every``): its validation columns empty."""
-    return {
-        "epoch": epoch,
-        "step": step,
-        "lr": optimizer.param_groups[0]["lr"],
-        **{k: total / max(batches, 1) for k, total in sums.items()},
-        "images_per_s": images / max(train_s, 1e-9),
-        "elapsed_s": elapsed_s,
-        **dict.fromkeys(("val_ap", "val_ap50", "val_count_mae", "val_conf"), math.nan),
-        "truncated": 0,
-    }
 
 
 def _metrics(v: Validation) -> dict[str, float]:

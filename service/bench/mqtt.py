@@ -150,19 +150,8 @@ def one_run(broker_port: int, delay_ms: float, seconds: float, hz: float) -> dic
     deadline = time.monotonic() + 15
     while not pub.stats().connected and time.monotonic() < deadline:
         time.sleep(0.05)
-    start_stats, costs = pub.stats(), []
-    cams = hub.cameras()
-    period, i = 1.0 / hz, 0
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < seconds:
-        now = time.time()
-        for cam in cams:
-            began = time.perf_counter()
-            cam.counts.publish(_pass(cam.info.id, i, now))
-            costs.append((time.perf_counter() - began) * 1e6)
-        i += 1
-        time.sleep(max(0.0, t0 + i * period - time.monotonic()))
-    elapsed = time.monotonic() - t0
+    start_stats = pub.stats()
+    i, costs, elapsed = _drive(hub.cameras(), hz, seconds)
     end_stats = pub.stats()
     pub.close()
     sub.loop_stop()
@@ -186,10 +175,11 @@ def one_run(broker_port: int, delay_ms: float, seconds: float, hz: float) -> dic
     }
 
 
-def baseline_us(hz: float, seconds: float = 2.0) -> dict[str, float]:
-    """The hub publish cost of the same passes with no publisher listening (median and p99, us)."""
-    cams, costs, i = _hub().cameras(), [], 0
-    t0 = time.monotonic()
+def _drive(cams: list[Any], hz: float, seconds: float) -> tuple[int, list[float], float]:
+    """Publish a pass on every camera ``hz`` times a second for ``seconds``: ``(passes, hub publish
+    costs in us, elapsed s)``."""
+    costs: list[float] = []
+    i, t0 = 0, time.monotonic()
     while time.monotonic() - t0 < seconds:
         now = time.time()
         for cam in cams:
@@ -198,6 +188,12 @@ def baseline_us(hz: float, seconds: float = 2.0) -> dict[str, float]:
             costs.append((time.perf_counter() - began) * 1e6)
         i += 1
         time.sleep(max(0.0, t0 + i / hz - time.monotonic()))
+    return i, costs, time.monotonic() - t0
+
+
+def baseline_us(hz: float, seconds: float = 2.0) -> dict[str, float]:
+    """The hub publish cost of the same passes with no publisher listening (median and p99, us)."""
+    _, costs, _ = _drive(_hub().cameras(), hz, seconds)
     costs.sort()
     return {"median": round(statistics.median(costs), 1), "p99": round(costs[int(0.99 * len(costs))], 1)}
 

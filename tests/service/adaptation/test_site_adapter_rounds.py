@@ -70,6 +70,15 @@ def adapter_for(tmp_path: Path, code: str, **cfg: object) -> tuple[SiteAdapter, 
     return adapter, Camera()
 
 
+def auto_adapter_for(tmp_path: Path, code: str) -> tuple[SiteAdapter, Camera, CameraCounting]:
+    """``adapter_for`` under ``model.detector: auto``: the adapter with its camera's lifecycle."""
+    adapter, camera = adapter_for(tmp_path, code, min_gain=0.0)
+    counting = CameraCounting("cam0", AutoConfig(), adapter.folder, sarm_conf=0.3, teacher_conf=0.35,
+                              teacher_floor=0.2)  # fmt: skip
+    adapter.counting = counting
+    return adapter, camera, counting
+
+
 def test_a_failed_adaptation_is_tried_again_after_a_backoff_and_then_adapts(tmp_path: Path) -> None:
     marker = tmp_path / "tried"
     code = f"""
@@ -120,10 +129,7 @@ AP50, MAE = (0.7, 1.0) if n == 1 else (0.92, 0.2)
 """
         + SUMMARY
     )
-    adapter, camera = adapter_for(tmp_path, code, min_gain=0.0)
-    counting = CameraCounting("cam0", AutoConfig(), adapter.folder, sarm_conf=0.3, teacher_conf=0.35,
-                              teacher_floor=0.2)  # fmt: skip
-    adapter.counting = counting
+    adapter, camera, counting = auto_adapter_for(tmp_path, code)
     swapped: list[object] = []
     try:
         adapter.start(camera.hub, camera.mailbox, lambda path: path, swapped.append)
@@ -157,10 +163,7 @@ AP50, MAE = (0.7, 1.0) if n == 1 else (0.92, 0.2)
 """
         + SUMMARY
     )
-    adapter, camera = adapter_for(tmp_path, code, min_gain=0.0)
-    counting = CameraCounting("cam0", AutoConfig(), adapter.folder, sarm_conf=0.3, teacher_conf=0.35,
-                              teacher_floor=0.2)  # fmt: skip
-    adapter.counting = counting
+    adapter, camera, counting = auto_adapter_for(tmp_path, code)
     try:
         adapter.start(camera.hub, camera.mailbox, lambda path: path, lambda detector: None)
         assert wait_until(lambda: counting.phase is CountingPhase.PROVEN, 90), counting.status
