@@ -29,8 +29,8 @@ demo: $(STAMP)
 	$(BIN)/occupancy demo
 
 lint: $(STAMP)
-	$(BIN)/ruff check models service clients tests
-	$(BIN)/ruff format --check models service clients tests
+	$(BIN)/ruff check models service clients bench tests
+	$(BIN)/ruff format --check models service clients bench tests
 
 typecheck: $(STAMP)
 	$(BIN)/mypy

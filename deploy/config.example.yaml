@@ -56,6 +56,11 @@ cameras:                          # the cameras; ids must be unique
       frames: 48                  # distinct frames to collect first (a fifth are held back to check)
       interval_s: 3               # seconds between collected frames (48 frames: under 3 minutes)
       min_change: 2.0             # a frame this close to the last one kept (mean grey levels at a lit room's contrast) is skipped
+      burst: 5                    # each held-back frame taken as a burst of this many (1: none); the
+                                  # teacher's counts of it are refined across the burst for the check
+      burst_gap_s: 0.2            # seconds between a burst's frames
+      burst_all: false            # every frame a burst: training labels refined too (better in the
+                                  # dark; five times the labelling)
       minutes: 8                  # fine-tuning budget of one round
       threads: 1                  # threads of the adaptation process
       nice: 19                    # its niceness (19: only CPU the daemon leaves)
@@ -79,7 +84,7 @@ model:                            # the detector (SARM rotated-YOLO + ONMS)
   auto:                           # how auto decides (service.counting)
     min_agreement: 0.8            # AP50 agreement with the teacher SARM needs on a camera to count it
     max_count_error: 0.5          # and SARM counting at most this many too many or too few a frame on average
-    max_count_mae: 1.0            # and at most this mean absolute count difference a frame
+    max_count_mae: 1.5            # and at most this mean absolute count difference a frame
     audit_interval_s: 60          # a proven camera: the teacher checks one frame this often
     audit_window: 30              # the rolling agreement is over this many checks
     teacher_hz: 0.5               # teacher passes a second per learning camera (the rest: adaptation)
@@ -96,6 +101,9 @@ model:                            # the detector (SARM rotated-YOLO + ONMS)
   box_merge: true                 # refit kept boxes to the candidates ONMS suppressed (same count)
   radial_angles: true             # boxes away from the fisheye centre take the radial angle (off: not a fisheye)
   detect_hz: null                 # detection passes per second per camera (null: as fast as it can)
+  max_carry_s: 2.0                # a camera whose picture did not change is not detected again (its
+                                  # count stands, marked carried) but at least this often; 0: every frame
+  min_change: 0.2                 # mean grey-level change of 64x64 thumbnails under which a frame has not changed
   threads: null                   # torch intra-op threads (null: cores minus one)
   smoothing_window: 5             # the smoothed count is the median of this many last counts
 

@@ -154,6 +154,8 @@ class CameraCounters:
     frames_dropped: int = 0
     frames_encoded: int = 0
     detections_run: int = 0
+    detections_carried: int = 0
+    """Counts carried instead of detected: the frame had not changed (``model.max_carry_s``)."""
     reconnects: int = 0
     bad_frames: int = 0
 

@@ -138,9 +138,19 @@ class CountSnapshot:
     """The camera's zones at this pass (empty without tracking or zones)."""
     lines: tuple[LineFigure, ...] = ()
     """The camera's counting lines at this pass (empty without tracking or lines)."""
+    carried_s: float | None = None
+    """None: ``frame`` was detected. Else the frame had not changed since the last detected one
+    (``model.max_carry_s``), so that pass's count, boxes, zones and lines stand (without its
+    crossings and visits, already reported): seconds since that pass."""
+
+    @property
+    def carried(self) -> bool:
+        """Whether this count was carried from an earlier pass (the frame had not changed)."""
+        return self.carried_s is not None
 
     def count_json(self) -> dict[str, object]:
-        """The contract's count document: ``{"v", "camera", "count", "smoothed", "timestamp", "frame"}``."""
+        """The contract's count document: ``{"v", "camera", "count", "smoothed", "timestamp", "frame",
+        "carried", "carried_s"}`` (``carried_s`` 0.0 for a detected frame)."""
         return {
             "v": SCHEMA_VERSION,
             "camera": self.camera,
@@ -148,6 +158,8 @@ class CountSnapshot:
             "smoothed": self.smoothed,
             "timestamp": iso_utc(self.timestamp),
             "frame": self.frame,
+            "carried": self.carried,
+            "carried_s": round(self.carried_s or 0.0, 3),
         }
 
     def detections_json(self) -> dict[str, object]:

@@ -18,7 +18,7 @@ from pathlib import Path
 import grimp
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("models", "service", "clients")
+PACKAGES = ("models", "service", "clients", "bench")
 
 
 def lint_imports(root: Path) -> subprocess.CompletedProcess[str]:

@@ -43,28 +43,22 @@ _INFEASIBLE = 1e6
 class TrackerConfig:
     """Birth, confirmation, loss and association settings.
 
+    Where each default comes from (the runs that chose it): BENCHMARKS.md, "Where `TrackerConfig`'s
+    defaults come from".
+
     Attributes:
         high_score: detections at or above this score go to the first association stage.
         low_score: detections below this are ignored; between the two they may only extend tracks.
         birth_score: the least score of a detection that starts a new track.
         confirm_hits: consecutive matched frames before a track is confirmed and gets an id.
-        max_lost: frames a confirmed track survives without a match (then it is dropped). 15
-            rather than 30 raised the four development clips' mean IDF1 with the shipped detector
-            (``sarm-nanodet`` v3) from 0.615 to 0.643 and MOTA from 0.493 to 0.512, no clip lower
-            (8001 0.686 -> 0.764: a track lost for 15-30 frames was taken up by another person or
-            a false box), jittered truth unchanged (0.986); 5 / 10 / 20: IDF1 0.634 / 0.637 /
-            0.642, MOTA 0.491 / 0.488 / 0.511.
-        rim_max_lost: the same for a track lost beyond ``rim_radius`` (a share of the image radius):
-            people leave the view, and rooms through their doors, at the rim of a ceiling fisheye
-            image, so a track lost there is soon dropped rather than handed to the next person
-            who comes in at the same place.
+        max_lost: frames a confirmed track survives without a match (then it is dropped).
+        rim_max_lost: the same for a track lost beyond ``rim_radius``: people leave the view, and
+            rooms through their doors, at the rim of a ceiling fisheye image, so a track lost there
+            is soon dropped rather than handed to the next person who comes in at the same place.
         rim_radius: where the rim starts, as a share of the image-circle radius.
         exit_max_lost: the same for a track lost beyond ``rim_radius`` while heading out (its
             velocity away from the centre at least ``exit_speed``): the person has most likely
-            walked out of a door there, and the next one to come in at the same place must not
-            get their id (``None``: ``rim_max_lost``). 1 rather than ``rim_max_lost`` (5) raised
-            IDF1 on jittered truth of four development clips from 0.936 to 0.972 (clip 8003, where
-            people come and go by a door at 0.64 of the radius, from 0.82 to 0.97).
+            walked out of a door there (``None``: ``rim_max_lost``).
         exit_speed: the least outward speed of a track heading out, as a share of the
             image-circle radius per frame (1/300: 1 px per frame at 608 x 608, 3.4 at 2048 x 2048).
         max_cost: pairs whose cost exceeds this are never matched (cost is ``1 - IoU`` plus
@@ -75,11 +69,7 @@ class TrackerConfig:
         low_max_cost: ``max_cost`` of the low-score stage (stricter: such boxes are less certain).
         size_smoothing: weight of the new detection in the exponential average of ``w`` and ``h``.
         first_frame_confirms: boxes of the very first frame scoring at least ``confirm_score`` are
-            confirmed at once (no warm-up); the others earn their ids as later boxes do. With the
-            detector settings (``tracker_thresholds``) rather than every first-frame box from
-            ``birth_score``: the four development clips' mean MOTA with the shipped detector 0.395
-            -> 0.493, IDF1 0.595 -> 0.615 (persistent false boxes of the first frame no longer
-            confirmed; 600-frame false tracks on 8003 and 8004), jittered truth unchanged.
+            confirmed at once (no warm-up); the others earn their ids as later boxes do.
         tentative_score: the least score of a box that may extend a tentative track (``None``:
             ``high_score``); below ``birth_score`` it lets a person who scores low keep a track
             while it earns its id.
@@ -92,21 +82,16 @@ class TrackerConfig:
             (people walk in; furniture does not).
         appearance_weight: weight of the colour distance (``models.track.appearance``: the mean
             absolute difference of a box's descriptor and the track's running one) added to the cost
-            of every stage; 0 (default): the colours only gate. Weights 1-20 lowered MOTA on the
-            development clips (0.687 -> 0.63-0.69) without a steady IDF1 gain (BENCHMARKS.md).
+            of every stage; 0 (default): the colours only gate (``python -m models.track.replay
+            --appearance-weight`` compares weights).
         appearance_smoothing: weight of a matched box's descriptor in the track's exponential
             moving average of its descriptors.
-        appearance_gate: pairs whose colour distance exceeds this never match (``inf``: no gate).
-        appearance_lost_gate: the same for tracks missed last frame (re-association after a miss:
-            the next person through a door, or the neighbour of a seated person the detector
-            missed, must not take the id). 0.02 rather than ``inf`` raised the four development
-            clips' mean IDF1 from 0.723 to 0.744 with the detector and from 0.972 to 0.986 on
-            jittered truth (MOTA 0.687 -> 0.682); 0.015-0.03 gave 0.726-0.744 and 0.972-0.986.
+        appearance_lost_gate: pairs of a track missed last frame and a box whose colour distance
+            exceeds this never match (re-association after a miss: the next person through a door,
+            or the neighbour of a seated person the detector missed, must not take the id).
         appearance_overlap: a box whose rotated IoU with another box of the frame exceeds this is
             not gated and does not update its track's colours (its pixels are partly another
-            person's); 1: every box is gated. 0.1 keeps crowds whole (the 50-person tracker bench:
-            57 ids, 90 with every box gated, 53 motion only) at a part of the development clips'
-            gain (IDF1 0.723 -> 0.733 rather than 0.744; jittered 0.986 either way).
+            person's); 1: every box is gated.
         motion: the motion model (principal point, image radius, noise).
     """
 
@@ -130,7 +115,6 @@ class TrackerConfig:
     confirm_travel: float = float("inf")
     appearance_weight: float = 0.0
     appearance_smoothing: float = 0.2
-    appearance_gate: float = float("inf")
     appearance_lost_gate: float = 0.02
     appearance_overlap: float = 0.1
     motion: FisheyeMotion = field(default_factory=FisheyeMotion)
@@ -148,11 +132,7 @@ class TrackerConfig:
     @property
     def uses_appearance(self) -> bool:
         """Whether colour descriptors, when given, change the association (and are worth computing)."""
-        return (
-            self.appearance_weight > 0.0
-            or np.isfinite(self.appearance_gate)
-            or np.isfinite(self.appearance_lost_gate)
-        )
+        return self.appearance_weight > 0.0 or np.isfinite(self.appearance_lost_gate)
 
     @classmethod
     def for_image(cls, width: int, height: int, **kwargs: object) -> TrackerConfig:
@@ -273,9 +253,9 @@ class Tracker:
     def _appearance(self, cost: Array, track_idx: Array, desc: Array, gated: Array) -> None:
         """Add the colour term to ``cost`` in place for the tracks that have a descriptor, and the
         gates for the detections where ``gated`` (``[D]`` bool). Only the rows it can change are
-        computed: with no colour weight and no gate for all tracks, those of tracks missed last frame."""
+        computed: with no colour weight, those of tracks missed last frame."""
         cfg = self.config
-        every = cfg.appearance_weight > 0.0 or np.isfinite(cfg.appearance_gate)
+        every = cfg.appearance_weight > 0.0
         rows, feats, lost = [], [], []
         for k, i in enumerate(track_idx.tolist()):
             track = self.tracks[i]
@@ -286,7 +266,7 @@ class Tracker:
         if not rows:
             return
         dist = colour_distance(np.stack(feats), desc)
-        gate = np.where(lost, min(cfg.appearance_gate, cfg.appearance_lost_gate), cfg.appearance_gate)
+        gate = np.where(lost, cfg.appearance_lost_gate, np.inf)
         sub = cost[rows] + cfg.appearance_weight * dist
         sub[(dist > gate[:, None]) & gated[None, :]] = _INFEASIBLE
         cost[rows] = np.minimum(sub, _INFEASIBLE)

@@ -6,14 +6,19 @@
    ``max_frames``, spread evenly over the input),
 2. holds back every ``1/holdout``-th of them, spread over time, for checking,
 3. labels both parts with the fisheye teacher (``models.teacher.labels``: confident boxes are people,
-   unsure ones are ignored),
-4. measures the starting weights' agreement with the teacher on the held-back frames (AP50, AP, count
-   error at the weights' own counting threshold),
+   unsure ones are ignored); a frame that comes with a burst of the frames around it (``bursts``:
+   the daemon takes one for each held-back frame) also gets labels refined across the burst
+   (``models.teacher.refine``, each box keeping its own score: the teacher's misses filled in, its
+   one-frame flickers dropped); the held-back frames and their bursts' frames go to
+   ``holdout-counts/`` so refined, the held-back frames alone with their own labels to ``holdout/``,
+4. measures the starting weights' agreement with the teacher on the held-back frames (AP50 and AP
+   against ``holdout/``; the count error at the weights' own counting threshold against
+   ``holdout-counts/``: less noisy than one teacher pass),
 5. fine-tunes with ``models.train.train`` within ``minutes`` (the backbone frozen as its variant
    suggests; early, once the held-back AP50 reaches ``until_ap50`` twice in a row),
-6. picks the counting threshold at which the weights' counts best match the teacher's on the held-back
-   frames, and measures the agreement there, the count cross-fitted (each frame counted at a
-   threshold chosen on the others: ``models.train.validate.cross_fitted_count_errors``),
+6. picks the counting threshold at which the weights' counts best match the refined counts of the
+   held-back frames, and measures the agreement there, the count cross-fitted (each frame counted
+   at a threshold chosen on the others: ``models.train.validate.cross_fitted_count_errors``),
 7. writes the weights file with all of it in its metadata (``recipe["adapt"]``, ``metrics``).
 
 The real frames of a user's camera never leave the machine; nothing here downloads anything.
@@ -24,7 +29,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -33,10 +38,13 @@ import cv2
 import numpy as np
 import torch
 
+from models.change import near_duplicate, thumbnail
 from models.errors import DataError
+from models.teacher.refine import RefineConfig
 from models.weights import WeightsMeta, load_weights, save_weights
 
 if TYPE_CHECKING:
+    from models.teacher.labels import LabelSummary
     from models.train.loop import TrainConfig
 
 log = logging.getLogger(__name__)
@@ -45,6 +53,16 @@ T = TypeVar("T")
 
 FREEZE_BLOCKS = {"sarm-nanodet": 6, "sarm-mobilenetv2": 4}
 """Backbone blocks kept fixed while adapting: the pretrained features stay; 0 for other variants."""
+
+HOLDOUT_COUNTS = "holdout-counts"
+"""``work``'s folder of the held-back frames and their bursts' frames, labelled refined across each
+burst: the count check's reference, on five times the frames of ``holdout/`` (which has the
+held-back frames alone with the teacher's own labels, for the boxes' AP50 and the checks while
+training). A count on ten frames moved by 0.45 a frame from one set to the next."""
+
+BURST_REFINE = RefineConfig(rescore=False)
+"""How a frame's labels are refined across its burst: each box keeps its own score (the track mean
+cost AP50 on the office camera; own scores halved the count error, docs/LABELS.md)."""
 
 
 @dataclass(frozen=True)
@@ -114,29 +132,6 @@ class AdaptResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def thumbnail(image: np.ndarray) -> np.ndarray:
-    """``[64, 64]`` float32 grey levels of a ``[H, W, 3]`` uint8 BGR frame, for near-duplicate tests."""
-    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    return cv2.resize(grey, (64, 64), interpolation=cv2.INTER_AREA).astype(np.float32)
-
-
-LIT_CONTRAST = 64.0
-"""Grey-level standard deviation of a lit room's ``thumbnail``: ``min_change`` is in grey levels at it."""
-FLAT_CONTRAST = 12.0
-"""Under this contrast a thumbnail is flat (a dark, empty room): its changes are scaled up no further."""
-
-
-def near_duplicate(thumb: np.ndarray, last: np.ndarray | None, min_change: float) -> bool:
-    """Whether ``thumb`` differs from ``last`` (both ``thumbnail``s) by under ``min_change`` grey levels
-    on average, at a lit room's contrast: the changes of a dim frame are scaled up by ``LIT_CONTRAST``
-    over its contrast (at most ``LIT_CONTRAST / FLAT_CONTRAST``), so people moving in a dark room are
-    change (darkened office frames differ by 1.0-1.4 grey levels, the same frames lit by 3.5-6.1)."""
-    if last is None:
-        return False
-    scale = max(LIT_CONTRAST / max(float(last.std()), FLAT_CONTRAST), 1.0)
-    return float(np.abs(thumb - last).mean()) * scale < min_change
-
-
 def distinct_frames(
     frames: Iterable[tuple[str, np.ndarray]], *, max_frames: int, min_change: float
 ) -> tuple[list[tuple[str, bytes]], int]:
@@ -192,30 +187,47 @@ def decoded(frames: Iterable[tuple[str, bytes]]) -> Iterator[tuple[str, np.ndarr
         yield name, image
 
 
+def held_back(index: int, share: float) -> bool:
+    """Whether the ``index``-th frame (from 0) of a set is one ``split_holdout`` holds back (of a set of
+    at least 3; a set of 2 holds back its second)."""
+    step = max(2, round(1.0 / share))
+    return index % step == step // 2
+
+
 def split_holdout(frames: list[T], share: float) -> tuple[list[T], list[T]]:
     """``(train, held)``: every ``round(1/share)``-th frame held back (spread over time), at least one."""
     if len(frames) < 2:
         raise DataError("adapt", "frames", f"need at least 2 distinct frames, got {len(frames)}")
-    step = max(2, round(1.0 / share))
-    held_idx = set(range(step // 2, len(frames), step)) or {len(frames) // 2}
+    held_idx = {i for i in range(len(frames)) if held_back(i, share)} or {len(frames) // 2}
     train = [f for i, f in enumerate(frames) if i not in held_idx]
     held = [f for i, f in enumerate(frames) if i in held_idx]
     return train, held
 
 
-def agreement(weights: Path, holdout_dir: Path, *, conf: float | None = None) -> dict[str, float]:
+def agreement(
+    weights: Path, holdout_dir: Path, *, conf: float | None = None, counts_dir: Path | None = None
+) -> dict[str, float]:
     """A weights file against the teacher's labels of ``holdout_dir``: ``ap50``, ``ap``, and
     ``count_mae`` / ``count_bias`` at ``conf``; with ``conf=None`` the threshold that best matches
     the teacher's counts there, the count figures then cross-fitted (``cross_fitted_count_errors``:
-    each frame counted at a threshold chosen on the other frames, so the check is not fitted)."""
+    each frame counted at a threshold chosen on the other frames, so the check is not fitted). The
+    counts (and the threshold) are checked against ``counts_dir``'s labels when given (the same
+    frames' labels refined across their bursts), the boxes always against ``holdout_dir``'s."""
     from models.train.validate import ValidationSet, cross_fitted_count_errors, validate
 
     state, meta = load_weights(weights)
-    model = _model_with(state, meta)
+    model = _model_with(state, meta).eval()
     data = ValidationSet.load(holdout_dir, meta.input_size)
-    v = validate(model.eval(), data, nms_iou=meta.nms_threshold, conf=conf)
+    v = validate(model, data, nms_iou=meta.nms_threshold, conf=conf)
     s = v.result.summary()
-    errors = cross_fitted_count_errors(v.result) if conf is None else v.result.count_errors_at(v.conf)
+    if counts_dir is not None:
+        v = validate(
+            model, ValidationSet.load(counts_dir, meta.input_size), nms_iou=meta.nms_threshold, conf=conf
+        )
+    if conf is None:
+        errors = cross_fitted_count_errors(v.result, group=burst_of if counts_dir is not None else None)
+    else:
+        errors = v.result.count_errors_at(v.conf)
     return {
         "ap50": float(s["ap50"] or 0.0),
         "ap": float(s["ap"] or 0.0),
@@ -223,6 +235,16 @@ def agreement(weights: Path, holdout_dir: Path, *, conf: float | None = None) ->
         "count_bias": float(errors.mean()) if errors.size else 0.0,
         "conf": float(v.conf),
     }
+
+
+BURST_MARK = "~"
+"""Between a frame's name and a burst offset in the names of its burst's frames: ``frame_00002~-1``."""
+
+
+def burst_of(image_id: object) -> str:
+    """The frame whose burst an image of ``holdout-counts/`` belongs to: ``frame_00002`` for
+    ``frame_00002``, ``frame_00002~-1`` and ``frame_00002~+2`` (the names ``adapt`` gives them)."""
+    return str(image_id).partition(BURST_MARK)[0]
 
 
 def fine_tuning_config(
@@ -271,17 +293,20 @@ def adapt(
     *,
     sources: list[str] | None = None,
     progress: bool = True,
+    bursts: Callable[[str], list[tuple[int, np.ndarray]]] | None = None,
 ) -> AdaptResult:
     """Adapt the weights file ``init`` to the camera that ``frames`` come from; write ``out``.
 
     ``work`` receives the labelled frames (``train/``, ``holdout/``) and the training run (``run/``).
-    ``sources`` (credentials already removed) are recorded in the metadata. Raises ``DataError`` for
-    too few frames or unusable weights.
+    ``sources`` (credentials already removed) are recorded in the metadata. ``bursts(name)``: the
+    frames of frame ``name``'s burst as ``(offset in frames from it, [H, W, 3] uint8 BGR)``, [] for
+    none; they only refine its labels. Raises ``DataError`` for too few frames or unusable
+    weights.
     """
     from tqdm import tqdm
 
     from models.teacher import TeacherConfig, load_teacher
-    from models.teacher.labels import label_frames
+    from models.teacher.labels import Burst, LabelOutput, label_bursts
     from models.train.loop import train
 
     _, init_meta = load_weights(init)
@@ -293,23 +318,35 @@ def adapt(
     teacher = load_teacher(conf_threshold=cfg.floor, threads=cfg.threads)
     started = time.monotonic()
 
-    def bar(items: list[tuple[str, bytes]], what: str) -> Iterator[tuple[str, np.ndarray]]:
-        return decoded(tqdm(items, desc=f"labelling {what}", unit="frame", disable=not progress))
+    def with_bursts(items: list[tuple[str, bytes]], what: str) -> Iterator[Burst]:
+        bar = tqdm(items, desc=f"labelling {what}", unit="frame", disable=not progress)
+        for name, image in decoded(bar):
+            others = [
+                (float(k), f"{name}{BURST_MARK}{k:+d}", im) for k, im in (bursts(name) if bursts else []) if k
+            ]
+            frames = sorted([(0.0, name, image), *others], key=lambda f: f[0])
+            yield [(n, im, t) for t, n, im in frames]
 
-    train_labels = label_frames(
-        teacher, bar(train_frames, "training frames"), work / "train", conf=conf, floor=cfg.floor
-    )
-    held_labels = label_frames(
-        teacher, bar(held_frames, "held-back frames"), work / "holdout", conf=conf, floor=cfg.floor
-    )
+    def label(
+        labeller: Any, items: list[tuple[str, bytes]], what: str, *outputs: LabelOutput
+    ) -> LabelSummary:
+        main, *also = outputs
+        return label_bursts(labeller, with_bursts(items, what), main.folder, conf=conf, floor=cfg.floor,
+                            refine=BURST_REFINE, only_at=main.only_at, also=also)  # fmt: skip
+
+    train_labels = label(teacher, train_frames, "training frames", LabelOutput(work / "train", only_at=0.0))
+    held_labels = label(teacher, held_frames, "held-back frames", LabelOutput(work / HOLDOUT_COUNTS),
+                        LabelOutput(work / "holdout", refined=False, only_at=0.0))  # fmt: skip
     label_seconds = time.monotonic() - started
     del teacher
-    before = agreement(init, work / "holdout", conf=init_meta.conf_threshold)
+    before = agreement(
+        init, work / "holdout", conf=init_meta.conf_threshold, counts_dir=work / HOLDOUT_COUNTS
+    )
     log.info("before adapting: %s", before)
 
     tcfg = fine_tuning_config(init, work / "train", work / "holdout", work / "run", cfg, len(train_frames))
     trained = train(tcfg, progress=progress)
-    after = agreement(trained.weights, work / "holdout")
+    after = agreement(trained.weights, work / "holdout", counts_dir=work / HOLDOUT_COUNTS)
     log.info("after adapting: %s", after)
 
     state, meta = load_weights(trained.weights)
@@ -319,9 +356,12 @@ def adapt(
         "init_sha256": init_meta.sha256,
         "frames": len(kept),
         "train_frames": train_labels.frames,
-        "holdout_frames": held_labels.frames,
+        "holdout_frames": len(held_frames),
+        "holdout_count_frames": held_labels.frames,
         "skipped_duplicates": skipped,
         "teacher_people": train_labels.people + held_labels.people,
+        "teacher_filled": train_labels.filled + held_labels.filled,
+        "teacher_dropped": train_labels.dropped + held_labels.dropped,
         "teacher_conf": conf,
         "teacher_floor": cfg.floor,
         "before": before,
@@ -339,7 +379,7 @@ def adapt(
         out,
         len(kept),
         train_labels.frames,
-        held_labels.frames,
+        len(held_frames),
         skipped,
         before,
         after,

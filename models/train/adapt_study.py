@@ -2,7 +2,8 @@
 
 The office camera's frames (``../shared/data/real/unlabelled/office``; never copied into the project)
 are labelled once by the teacher, as ``occupancy adapt`` labels them (frames 6-14 left out, every
-fifth of the rest held back; cached in ``--work``), then each ``--run NAME:key=value,...`` fine-tunes
+fifth of the rest held back, their counts checked against labels refined across bursts as the
+daemon's are; cached in ``--work``: ``label_once``), then each ``--run NAME:key=value,...`` fine-tunes
 the shipped SARM weights on them for ``--epochs`` epochs with those ``TrainConfig`` fields changed
 from ``occupancy adapt``'s settings. For each run it prints one JSON line: the agreement with the
 teacher on the held-back frames (AP50, AP, cross-fitted count error and bias, as ``adapt``
@@ -49,40 +50,63 @@ def parse_run(text: str) -> tuple[str, dict[str, Any]]:
 
 
 def label_once(real: Path, work: Path) -> Path:
-    """The teacher's labels of the office frames in ``work/labels/{train,holdout}`` (made once)."""
+    """The teacher's labels of the office frames in ``work/labels``, made once: ``train`` and
+    ``holdout`` (each frame's own, as ``occupancy adapt`` labels frames without bursts),
+    ``holdout-counts`` (the held-back frames refined across a burst of the frames two before to two
+    after each, as the daemon's bursts give them: the count check's reference; not the bursts'
+    other frames, which here are training frames) and ``train-refined``
+    (every training frame's, refined the same way: ``--run NAME:labels=refined``). The hand-labelled
+    frames and their neighbours are in no burst."""
     import cv2
 
     from models.teacher import TeacherConfig, load_teacher
-    from models.teacher.labels import label_frames
-    from models.train.adapt import AdaptConfig, split_holdout
+    from models.teacher.labels import LabelOutput, label_bursts
+    from models.train.adapt import BURST_REFINE, HOLDOUT_COUNTS, AdaptConfig, split_holdout
 
     labels = work / "labels"
-    if (labels / "holdout" / "annotations.json").is_file():
+    if (labels / "train-refined" / "annotations.json").is_file():
         return labels
     office = real / "unlabelled" / "office"
-    number = {p: int(re.findall(r"\d+", p.stem)[0]) for p in office.glob("frame_*.jpg")}
-    files = sorted((p for p in number if number[p] not in LEFT_OUT), key=number.__getitem__)
-    if len(files) < 10:
-        raise SystemExit(f"{office}: too few frames ({len(files)}); it needs ../shared/data/real")
-    train, held = split_holdout(files, AdaptConfig().holdout)
-    teacher = load_teacher(conf_threshold=AdaptConfig().floor)
+    number = {int(re.findall(r"\d+", p.stem)[0]): p for p in office.glob("frame_*.jpg")}
+    kept = sorted(n for n in number if n not in LEFT_OUT)
+    if len(kept) < 10:
+        raise SystemExit(f"{office}: too few frames ({len(kept)}); it needs ../shared/data/real")
+    train, held = split_holdout(kept, AdaptConfig().holdout)
+    teacher = _Memo(load_teacher(conf_threshold=AdaptConfig().floor))
 
-    def frames(items: list[Path]) -> Iterator[tuple[str, np.ndarray]]:
-        for path in items:
-            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if image is None:
-                raise SystemExit(f"{path}: cannot read the image")
-            yield path.stem, image
+    def image(n: int) -> np.ndarray:
+        found = cv2.imread(str(number[n]), cv2.IMREAD_COLOR)
+        if found is None:
+            raise SystemExit(f"{number[n]}: cannot read the image")
+        return found
 
-    for part, items in (("train", train), ("holdout", held)):
-        label_frames(
-            teacher,
-            frames(items),
-            labels / part,
-            conf=TeacherConfig().conf_threshold,
-            floor=AdaptConfig().floor,
-        )
+    def bursts(items: list[int], reach: int) -> Iterator[list[tuple[str, np.ndarray, float]]]:
+        for n in items:
+            span = [m for m in range(n - reach, n + reach + 1) if m in number and m not in LEFT_OUT]
+            yield [(number[m].stem, image(m), float(m - n)) for m in span]
+
+    conf, floor = TeacherConfig().conf_threshold, AdaptConfig().floor
+    own = LabelOutput(labels / "train", refined=False, only_at=0.0)
+    label_bursts(teacher, bursts(train, 2), labels / "train-refined", conf=conf, floor=floor,
+                 refine=BURST_REFINE, only_at=0.0, also=[own])  # fmt: skip
+    own = LabelOutput(labels / "holdout", refined=False, only_at=0.0)
+    label_bursts(teacher, bursts(held, 2), labels / HOLDOUT_COUNTS, conf=conf, floor=floor,
+                 refine=BURST_REFINE, only_at=0.0, also=[own])  # fmt: skip
     return labels
+
+
+class _Memo:
+    """A detector whose answers are kept per image (a burst's frames are labelled in several bursts)."""
+
+    def __init__(self, detector: Any) -> None:
+        self.detector = detector
+        self.seen: dict[int, Any] = {}
+
+    def detect(self, frame_bgr: np.ndarray) -> Any:
+        key = hash(frame_bgr.tobytes())
+        if key not in self.seen:
+            self.seen[key] = self.detector.detect(frame_bgr)
+        return self.seen[key]
 
 
 def run_one(
@@ -90,19 +114,20 @@ def run_one(
 ) -> dict[str, Any]:
     """Fine-tune with ``fields`` changed and measure (see the module docstring)."""
     from models.detector import DEFAULT_WEIGHTS, load_detector
-    from models.train.adapt import AdaptConfig, agreement, fine_tuning_config
+    from models.train.adapt import HOLDOUT_COUNTS, AdaptConfig, agreement, fine_tuning_config
     from models.train.loop import train
 
     init = Path(fields.pop("init", DEFAULT_WEIGHTS))
+    train_labels = {"raw": "train", "refined": "train-refined"}[fields.pop("labels", "raw")]
     cfg = fine_tuning_config(
-        init, labels / "train", labels / "holdout", work / "runs" / name, AdaptConfig(), 43
+        init, labels / train_labels, labels / "holdout", work / "runs" / name, AdaptConfig(), 43
     )
     cfg = replace(cfg, epochs=epochs, max_minutes=None, val_every=1, until_ap50=None,
                   command="python -m models.train.adapt_study")  # fmt: skip
     cfg = replace(cfg, **fields)
     started = time.monotonic()
     result = train(cfg, progress=False)
-    held = agreement(result.weights, labels / "holdout")
+    held = agreement(result.weights, labels / "holdout", counts_dir=labels / HOLDOUT_COUNTS)
     conf = held["conf"]
     sarm = load_detector(result.weights)
     sarm.conf_threshold = AP_FLOOR
@@ -113,6 +138,7 @@ def run_one(
     return {
         "run": name,
         "changed": fields,
+        "labels": train_labels,
         "epochs": result.epochs_done,
         "best_epoch": result.best_epoch,
         "seconds": round(time.monotonic() - started),

@@ -10,7 +10,7 @@ the same boxes as before it: a suppressed box is always outscored by its suppres
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -126,20 +126,28 @@ def count_mae_by_threshold(result: EvalResult, thresholds: Sequence[float] = CON
     }
 
 
-def cross_fitted_count_errors(result: EvalResult, thresholds: Sequence[float] = CONF_GRID) -> np.ndarray:
+def cross_fitted_count_errors(
+    result: EvalResult,
+    thresholds: Sequence[float] = CONF_GRID,
+    group: Callable[[ImageId], object] | None = None,
+) -> np.ndarray:
     """``[images]`` count errors (predicted minus true), each at a threshold chosen without its frame.
 
     The frames are split in two halves, alternately (spread over time); each half is counted at the
     threshold that minimises the count MAE on the other half. A threshold chosen on the very frames
     it is checked on would fit their counts whatever the detector, and one chosen on the frames a
     model trained on is too high for frames it did not see (its scores are higher on those: on the
-    office camera it made SARM count 1.3 people a frame too few on the held-back frames).
+    office camera it made SARM count 1.3 people a frame too few on the held-back frames). With
+    ``group`` (an image id -> its group, say its burst), the halves alternate whole groups in the
+    order they first appear, so that frames alike are never on both sides.
     """
     n = len(result.per_image)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     errors = {float(t): result.count_errors_at(t) for t in thresholds}
-    first = np.arange(n) % 2 == 0
+    keys = [group(e.image_id) if group is not None else i for i, e in enumerate(result.per_image)]
+    order = {k: i for i, k in enumerate(dict.fromkeys(keys))}
+    first = np.array([order[k] % 2 == 0 for k in keys], dtype=bool)
     out = np.zeros(n, dtype=np.int64)
     for test in (first, ~first):
         fit = ~test if (~test).any() else test

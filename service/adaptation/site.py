@@ -11,7 +11,7 @@ The loop, on its own thread, for a camera with ``adaptation.enabled``:
    are fine-tuned within ``minutes``, and their agreement with the teacher on held-back frames is
    measured before and after;
 3. **adapted** or **rejected**: when the adapted weights beat the starting ones by ``min_gain`` AP50
-   (or pass the auto bar, below) they become the camera's (``site.pt``; swapped between two detection
+   (under auto: pass the bar, or come nearer it: ``service.counting.nearer_the_bar``) they become the camera's (``site.pt``; swapped between two detection
    passes, video and counts go on) and the frames are deleted (``keep_frames`` keeps them), else the
    camera keeps its weights; **failed** when the process failed: tried again after ``retry_min_s``,
    doubling up to ``retry_max_s``, at most ``max_retries`` times in a row;
@@ -55,11 +55,12 @@ from typing import Any
 
 from clients.backoff import Backoff
 from models.errors import WeightsError
+from models.train.adapt import AdaptConfig
 from models.weights import WeightsMeta, load_weights
 from service.adaptation.collector import FrameCollector
 from service.adaptation.lifeline import stale_child
 from service.config.model import AdaptationConfig, AutoConfig
-from service.counting import AuditFrame, CameraCounting
+from service.counting import AuditFrame, CameraCounting, nearer_the_bar
 from service.hub import CameraHub
 from service.sources.frame import LatestFrame
 from service.types import AdaptationState, AdaptationStatus, Agreement
@@ -87,9 +88,22 @@ def adapt_command(
         "--minutes", f"{cfg.minutes:g}", "--threads", str(cfg.threads), "--max-frames", str(cfg.frames),
         "--min-change", "0", "--no-progress", "--json", "--parent-pid", str(os.getpid()),
     ]  # fmt: skip
+    if cfg.burst > 1 and (frames / "bursts").is_dir():
+        argv += ["--bursts", str(frames / "bursts")]
     if until is not None:
         argv += ["--until-ap50", f"{until.min_agreement:g}"]
     return argv
+
+
+def _agreement(figures: dict[str, Any], frames: int) -> Agreement:
+    """An ``occupancy adapt --json`` summary's ``before`` or ``after`` as an ``Agreement``."""
+    bias = figures.get("count_bias")
+    return Agreement(
+        float(figures["ap50"]),
+        float(figures.get("count_mae", "nan")),
+        frames,
+        float(bias) if bias is not None else None,
+    )
 
 
 def _metadata(weights: Path) -> WeightsMeta | None:
@@ -161,11 +175,17 @@ class SiteAdapter:
         self.site = folder / "site.pt"
         self.pid_file = folder / "adapt.pid"
         self._end_stale_child()
-        self.collector = FrameCollector(
-            folder / "frames", needed=cfg.frames, min_change=cfg.min_change, max_bytes=cfg.max_bytes
-        )
-        self.upcoming = FrameCollector(
-            folder / "frames-next", needed=cfg.frames, min_change=cfg.min_change, max_bytes=cfg.max_bytes
+        self.collector, self.upcoming = (
+            FrameCollector(
+                folder / name,
+                needed=cfg.frames,
+                min_change=cfg.min_change,
+                max_bytes=cfg.max_bytes,
+                burst=cfg.burst,
+                holdout=AdaptConfig().holdout,
+                burst_all=cfg.burst_all,
+            )
+            for name in ("frames", "frames-next")
         )
         """Under auto, the next round's frames, collected while a round adapts (so a round short of
         the bar is followed by the next at once, not after collecting again)."""
@@ -352,9 +372,9 @@ class SiteAdapter:
                     self._set(
                         replace(self.status, frames=self.collector.count, updated_at=time.time(), error=None)
                     )
-                    self._stop.wait(self.cfg.interval_s)
+                    self._stop.wait(self._gap(self.collector))
                     continue
-            self._stop.wait(min(1.0, max(0.05, self.cfg.interval_s)))
+            self._stop.wait(min(1.0, max(0.05, self._gap(self.collector))))
         if self.collector.full and not self._stop.is_set() and not self._restart.is_set():
             self._set(replace(self.status, state=AdaptationState.ADAPTING, frames=self.collector.count,
                               updated_at=time.time(), started_at=time.time(), error=None))  # fmt: skip
@@ -409,18 +429,17 @@ class SiteAdapter:
         try:
             summary = json.loads(stdout.decode(errors="replace").strip().splitlines()[-1])
             before, after = dict(summary["before"]), dict(summary["after"])
-            agreement = Agreement(
-                float(after["ap50"]),
-                float(after.get("count_mae", "nan")),
-                int(summary.get("holdout_frames", 0)),
-                float(after["count_bias"]) if "count_bias" in after else None,
-            )
+            frames = int(summary.get("holdout_frames", 0))
+            agreement, started = (_agreement(figures, frames) for figures in (after, before))
             gain = float(after["ap50"]) - float(before["ap50"])
         except (ValueError, IndexError, KeyError, TypeError):
             self._finish(AdaptationState.FAILED, error="the adaptation printed no summary (see adapt.log)")
             return
-        proven = self.counting is not None and self.counting.passes(agreement)
-        if gain < self.cfg.min_gain and not proven:
+        if self.counting is not None:  # under auto: kept when nearer the bar (it may be at its AP50)
+            better = self.counting.passes(agreement) or nearer_the_bar(started, agreement, self.cfg.min_gain)
+        else:
+            better = gain >= self.cfg.min_gain
+        if not better:
             out.unlink(missing_ok=True)
             log.warning("camera %s: adapted weights not used: AP50 agreement %.3f -> %.3f (min gain %.3f)",
                         self.camera_id, before["ap50"], after["ap50"], self.cfg.min_gain)  # fmt: skip
@@ -450,7 +469,7 @@ class SiteAdapter:
         seen = -1
         while True:
             try:
-                stdout, _ = process.communicate(timeout=max(0.05, self.cfg.interval_s))
+                stdout, _ = process.communicate(timeout=max(0.05, self._gap(self.upcoming)))
                 return stdout
             except subprocess.TimeoutExpired:
                 pass  # communicate() may be called again: no output is lost
@@ -460,6 +479,10 @@ class SiteAdapter:
             seen = frame.index
             with contextlib.suppress(OSError):  # a full disk: the next round collects them itself
                 self.upcoming.offer(frame.image)
+
+    def _gap(self, collector: FrameCollector) -> float:
+        """Seconds to wait after a kept frame: the burst's gap while one is open, else ``interval_s``."""
+        return self.cfg.burst_gap_s if collector.in_burst else self.cfg.interval_s
 
     def _next_round(self, agreement: Agreement) -> None:
         """Under auto: tell the lifecycle how the round went; short of the bar, learn on from fresh

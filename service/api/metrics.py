@@ -38,6 +38,10 @@ _COUNTERS = {
     "frames_dropped": ("occupancy_frames_dropped", "Frames dropped (latest-frame-only buffers)."),
     "frames_encoded": ("occupancy_frames_encoded", "Frames encoded to H.264."),
     "detections_run": ("occupancy_detection_passes", "Detection passes run."),
+    "detections_carried": (
+        "occupancy_detections_carried",
+        "Counts carried without a pass: the frame had not changed since the last pass.",
+    ),
     "reconnects": ("occupancy_reconnects", "Source reconnections."),
     "bad_frames": ("occupancy_bad_frames", "Frames that failed to decode."),
 }
@@ -237,7 +241,8 @@ class ApiMetrics:
             child = self.latency.labels(cam.info.id)
 
             def observe(snap: CountSnapshot, child: Histogram = child) -> None:
-                child.observe(snap.latency_s)
+                if not snap.carried:  # a carried count took no pass: it is not a detection's latency
+                    child.observe(snap.latency_s)
 
             self._unsubscribe.append(cam.counts.subscribe(observe))
 

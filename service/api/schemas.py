@@ -25,6 +25,16 @@ LatestCount = Annotated[
 LatestSmoothed = Annotated[float | None, Field(description="Median of the last few counts.")]
 ResultTime = Annotated[str | None, Field(description="ISO 8601 UTC time of the result.")]
 ResultFrame = Annotated[int | None, Field(description="Source frame index the result belongs to.")]
+Carried = Annotated[
+    bool,
+    Field(
+        description="The frame had not changed since the camera's last detection pass, so that pass's "
+        "count stands (model.max_carry_s); false: this frame was detected (and before the first pass)."
+    ),
+]
+CarriedAge = Annotated[
+    float, Field(description="Seconds since the pass whose count is carried; 0 when not carried.")
+]
 Status = Literal["ok", "degraded"]
 
 _LATEST = {"count": 3, "smoothed": 3.0, "timestamp": "2026-01-01T12:00:00.250Z", "frame": 1234}
@@ -129,13 +139,17 @@ _COUNTING = {
 class CountDoc(Model):
     """The latest count of one camera; the fields are null before its first detection pass."""
 
-    model_config = example({"v": 1, "camera": "cam0", **_LATEST, "counting": _COUNTING})
+    model_config = example(
+        {"v": 1, "camera": "cam0", **_LATEST, "carried": True, "carried_s": 1.2, "counting": _COUNTING}
+    )
     v: SchemaVersion = 1
     camera: CameraId
     count: LatestCount
     smoothed: LatestSmoothed
     timestamp: ResultTime
     frame: ResultFrame
+    carried: Carried = False
+    carried_s: CarriedAge = 0.0
     counting: CountingDoc | None = Field(
         None, description="Which detector counts and why (null before start)."
     )

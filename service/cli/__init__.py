@@ -1,7 +1,7 @@
 """The ``occupancy`` console script: one sub-command per module, loaded only when it runs.
 
 The one dispatcher for every command: the daemon's (``service.cli.*``) and the model tools beside the
-library they drive (``models.cli.*``: train, synth, eval, export; benchmarks in ``models.bench``).
+library they drive (``models.cli.*``: train, synth, eval, export); ``bench`` runs a checkout's benches.
 
 Exit codes: 0 ok; 2 bad usage or bad input, with one line on stderr saying what and where; 1 any
 other failure. Each command module defines ``add_arguments(parser)`` and ``run(args) -> int`` and

@@ -17,7 +17,12 @@ import json
 import shutil
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -55,6 +60,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         metavar="A",
         help="stop fine-tuning once two checks in a row reach this held-back AP50",
+    )
+    parser.add_argument(
+        "--bursts",
+        metavar="DIR",
+        help="DIR/NAME/OFFSET.jpg: frames of frame NAME's burst, OFFSET (-2, +1, ...) frames from it; "
+        "they refine its labels",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument("--json", action="store_true", help="print a JSON summary as the last stdout line")
@@ -106,6 +117,9 @@ def run(args: argparse.Namespace) -> int:
         inputs, every=args.every, frames=args.frames, interval_s=args.interval, prefix_videos=len(inputs) > 1
     )
 
+    bursts = Path(args.bursts) if args.bursts else None
+    if bursts is not None and not bursts.is_dir():
+        raise UsageError(f"--bursts {bursts}: not a folder")
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="occupancy-adapt-"))
     if args.work and any(work.glob("*/annotations.json")):
         raise UsageError(f"--work {work}: already holds an adaptation; name an empty folder")
@@ -118,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
             cfg,
             sources=[redact_url(s) for s in args.source],
             progress=not args.no_progress,
+            bursts=burst_reader(bursts) if bursts is not None else None,
         )
     finally:
         if not args.work:
@@ -145,3 +160,24 @@ def run(args: argparse.Namespace) -> int:
             )
         )
     return 0
+
+
+def burst_reader(folder: Path) -> Callable[[str], list[tuple[int, np.ndarray]]]:
+    """``name`` -> ``(offset, [H, W, 3] uint8 BGR)`` for each readable ``folder/name/OFFSET.jpg``
+    (``-2.jpg``, ``+1.jpg``; a file that does not read, or whose name is no offset, is left out: it
+    only refines a label)."""
+    import cv2
+
+    def read(name: str) -> list[tuple[int, np.ndarray]]:
+        out = []
+        for path in (folder / name).glob("*.jpg"):
+            try:
+                offset = int(path.stem)
+            except ValueError:
+                continue
+            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if image is not None:
+                out.append((offset, image))
+        return out
+
+    return read

@@ -193,6 +193,23 @@ class AdaptationConfig(Section):
         le=255,
         description="A frame this close to the last one kept (mean grey levels at a lit room's contrast) is skipped.",
     )
+    burst: int = Field(
+        5,
+        ge=1,
+        le=15,
+        description="Each held-back frame is followed by this many frames in all (itself included), taken "
+        "burst_gap_s apart; the teacher's labels of it are refined across them, so the check that proves "
+        "the camera is less noisy (docs/LIFECYCLE.md). 1: no bursts.",
+    )
+    burst_gap_s: float = Field(
+        0.2, ge=0, le=10, description="Seconds between the frames of a burst (at least one new frame)."
+    )
+    burst_all: bool = Field(
+        False,
+        description="Take every collected frame as a burst, not only the held-back ones: the training labels "
+        "are refined too (in the study the darkened AP50 rose 0.696 -> 0.791), for five times the "
+        "labelling (about 4 minutes more a round on 2 cores; docs/LIFECYCLE.md).",
+    )
     minutes: float = Field(8.0, gt=0, le=1440, description="Fine-tuning budget in minutes of one round.")
     threads: int = Field(1, ge=1, le=256, description="Threads of the adaptation process.")
     nice: int = Field(19, ge=0, le=19, description="Niceness of the adaptation process (19: only idle CPU).")
@@ -201,7 +218,8 @@ class AdaptationConfig(Section):
         ge=-1,
         le=1,
         description="The adapted weights replace the camera's when their AP50 agreement with the teacher on the "
-        "held-back frames beats the starting weights' by at least this much.",
+        "held-back frames beats the starting weights' by at least this much (under model.detector auto also "
+        "when their AP50 is within this of the starting weights' and their counts nearer the teacher's).",
     )
     repeat_h: float = Field(
         0.0, ge=0, le=8760, description="Collect fresh frames and adapt again after this many hours; 0: once."
@@ -345,16 +363,17 @@ class AutoConfig(Section):
         ge=0,
         le=1000,
         description="Largest mean signed count difference to the teacher per frame (SARM counting too "
-        "many or too few on average; a frame's own noise averages out) for the same.",
+        "many or too few on average; a frame's own noise averages out) for the same, against its "
+        "counts refined across the held-back frames' bursts.",
     )
     max_count_mae: float = Field(
-        1.0,
+        1.5,
         ge=0,
         le=1000,
-        description="Largest mean absolute count difference to the teacher per frame for the same: on the "
-        "office camera weights that passed the two bars above with an absolute difference of 1.2-1.3 "
-        "counted the hand-labelled frames worse than the teacher (error 1.3-2.0 a frame against its "
-        "0.5-0.7).",
+        description="Largest mean absolute count difference per frame for the same. The counts are checked "
+        "against the teacher's refined across each held-back frame's burst (adaptation.burst): on the "
+        "office camera the one weights that counted the hand labels as well as the teacher (error 0.67) "
+        "differed from those by 1.27, four that counted worse by 1.7-1.9 (docs/LIFECYCLE.md).",
     )
     audit_interval_s: float = Field(
         60.0,
@@ -431,6 +450,24 @@ class ModelConfig(Section):
         gt=0,
         le=120,
         description="Detection passes per second per camera; as fast as possible when empty.",
+    )
+    max_carry_s: float = Field(
+        2.0,
+        ge=0,
+        le=60,
+        description="A camera whose picture has not changed since its last detection pass (min_change) is "
+        "not detected again: its count and boxes stand, marked carried, and the pass goes to a camera that "
+        "changed; but every camera is detected at least this often, so a person who sits still is not "
+        "lost. 0: every new frame is detected (no gating).",
+    )
+    min_change: float = Field(
+        0.2,
+        ge=0,
+        le=255,
+        description="A frame closer than this to the camera's last detected one (mean grey levels of 64x64 "
+        "thumbnails at a lit room's contrast, the measure of adaptation.min_change) has not changed "
+        "(max_carry_s). Far under adaptation's: one person is a small part of a fisheye frame (rendered "
+        "rooms: sensor noise 0.10-0.13, a person walking in 0.2 and more).",
     )
     threads: int | None = Field(
         None,

@@ -2,7 +2,15 @@
 with the teacher there, then with SARM, audited by the teacher (``lifecycle``, ``agreement``)."""
 
 from service.counting.agreement import AuditFrame, teacher_unreliable, window_agreement
-from service.counting.lifecycle import CameraCounting, passes
+from service.counting.lifecycle import CameraCounting, nearer_the_bar, passes
 from service.counting.teacher import FloorTeacher
 
-__all__ = ["AuditFrame", "CameraCounting", "FloorTeacher", "passes", "teacher_unreliable", "window_agreement"]
+__all__ = [
+    "AuditFrame",
+    "CameraCounting",
+    "FloorTeacher",
+    "nearer_the_bar",
+    "passes",
+    "teacher_unreliable",
+    "window_agreement",
+]

@@ -50,6 +50,26 @@ DISAGREEING_KEPT = 8
 StatusSink = Callable[[CountingStatus], None]
 
 
+def nearer_the_bar(before: Agreement, after: Agreement, min_gain: float) -> bool:
+    """Whether a round's weights (``after``) are nearer the bar than its starting ones (``before``,
+    the same held-back frames): AP50 up by ``min_gain``, or AP50 down by less than that and SARM's
+    count nearer the teacher's (bias and absolute difference summed). Once a camera's AP50 is at
+    the bar its counts are what it lacks, and a round that brings them closer is kept, not thrown
+    away for gaining under ``min_gain`` AP50."""
+    if before.ap50 is None or after.ap50 is None:
+        return after.ap50 is not None
+    if after.ap50 - before.ap50 >= min_gain:
+        return True
+    if after.ap50 < before.ap50 - min_gain:
+        return False
+
+    def miss(a: Agreement) -> float:
+        bias = a.count_bias if a.count_bias is not None else a.count_error
+        return math.inf if bias is None or a.count_error is None else abs(bias) + a.count_error
+
+    return miss(after) < miss(before)
+
+
 def passes(agreement: Agreement, cfg: AutoConfig) -> bool:
     """Whether ``agreement`` is at the bar of ``cfg``: AP50 at least ``min_agreement`` and SARM's count
     at most ``max_count_error`` a frame over or under the teacher's on average (``count_bias``; the
@@ -57,9 +77,9 @@ def passes(agreement: Agreement, cfg: AutoConfig) -> bool:
     pass. The bias, not the absolute error, because the teacher's own count is noisy frame to frame:
     on the office camera's held-back frames its confident count went 5-9 for a room of 7-8 people, and
     an adapted SARM that counted the hand-labelled frames as well as the teacher (error 0.67 a frame
-    each) differed from it by 1.6 a frame, the same at every point of its training. The absolute error
-    is still bounded, more loosely (``max_count_mae``): weights that passed on bias alone at 1.2-1.3
-    counted the hand-labelled frames worse than the teacher did."""
+    each) differed from it by 1.6 a frame, the same at every point of its training. The counts are
+    those the adaptation checked against the teacher's refined across bursts (``adaptation.burst``),
+    less noisy; the absolute error is still bounded, loosely (``max_count_mae``: docs/LIFECYCLE.md)."""
     count = agreement.count_bias if agreement.count_bias is not None else agreement.count_error
     return (
         agreement.ap50 is not None

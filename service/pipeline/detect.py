@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from models.change import near_duplicate, thumbnail
 from models.track import Visit, box_colours
 from service.config.model import CameraConfig
 from service.counting import CameraCounting
@@ -73,6 +74,18 @@ class CameraSlot:
     worker counts it and the SARM worker leaves it alone; None: the SARM worker always counts it."""
     lock: threading.Lock = field(default_factory=threading.Lock)
     """Held while a pass's result is published (two workers may hand over a camera between passes)."""
+    last_pass: float = 0.0
+    """``time.monotonic()`` of the camera's last detection pass (carried counts are not passes)."""
+    last_thumb: np.ndarray | None = None
+    """``thumbnail`` of the frame of the last pass, when the worker gates (``max_carry_s``)."""
+    last_scoring: Scoring | None = None
+    """What ran that pass: a swap or a hand-over to the other worker is detected at once."""
+    last_snapshot: CountSnapshot | None = None
+    """The snapshot of the last pass: what a carried count repeats."""
+    checked: tuple[int, np.ndarray | None, bool] = (-1, None, False)
+    """``(frame index, its thumbnail, unchanged)`` of the last frame the gate looked at (once a frame)."""
+    next_carry: float = 0.0
+    """No carried count is published before this (``time.monotonic()``): at most one a pass's time."""
 
     @property
     def counts_with_teacher(self) -> bool:
@@ -91,7 +104,8 @@ class DetectWorker:
     """Runs the detector as often as it can (or at ``detect_hz`` per camera) on each camera's newest frame.
 
     When several cameras have a new frame waiting, the ones that share a detector go through one
-    ``detect_batch`` call (at most ``max_batch`` frames). ``detectors`` maps a slot's
+    ``detect_batch`` call (at most ``max_batch`` frames; with more cameras waiting, those served
+    longest ago go first, so every camera is served in turn). ``detectors`` maps a slot's
     ``detector_key`` to its detector (``""``: ``detector``); ``swap(key, detector)`` replaces one
     between two passes, so new weights take over without a restart and without a gap in the video.
     A detector's ``conf_threshold`` when it is given is its counting threshold; when a camera of it
@@ -101,6 +115,15 @@ class DetectWorker:
     camera's region of interest, smoothed, and published as a ``CountSnapshot`` on ``cam.counts``;
     ``sinks`` (the history store) get it too. A detector error is logged and counted, never fatal.
     When the worker stops, the zone visits still open end and go to the sinks (:meth:`_end_visits`).
+
+    Change gating (``max_carry_s`` > 0, ``model.max_carry_s``): a camera whose due frame is a
+    ``near_duplicate`` (``min_change``) of the frame of its last pass, compared as 64x64 grey
+    thumbnails of the working frame (``models.change.thumbnail``, the same test the adaptation's
+    frame collector skips still frames with), is not detected: its last pass is published again
+    for the new frame, marked carried with its age (``CountSnapshot.carried_s``; no crossings or
+    visits repeated), at most once a pass's time, and the pass goes to the cameras that changed.
+    A camera is detected again once ``max_carry_s`` have gone by since its last pass whatever its
+    picture, and at once after a swap or a hand-over between workers.
     """
 
     ends_visits = True
@@ -116,7 +139,11 @@ class DetectWorker:
         wake: threading.Event | None = None,
         detectors: dict[str, BatchDetector] | None = None,
         name: str = "detect",
+        max_carry_s: float = 0.0,
+        min_change: float = 0.2,
     ) -> None:
+        self.max_carry_s, self.min_change = max_carry_s, min_change
+        """Change gating (``model.max_carry_s``, ``model.min_change``; 0: off)."""
         self.detectors: dict[str, BatchDetector] = {"": detector, **(detectors or {})}
         self.slots, self.sinks = slots, tuple(sinks)
         missing = {self.key_of(slot) for slot in slots} - set(self.detectors)
@@ -131,7 +158,11 @@ class DetectWorker:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self.passes = 0
         self.errors = 0
+        self.carried = 0
+        """Counts carried instead of detected (the frame had not changed)."""
         self.batch_sizes: list[int] = []
+        self.pass_s = 0.0
+        """Seconds the last ``detect_batch`` took: a carried count is published at most this often."""
 
     @property
     def detector(self) -> BatchDetector:
@@ -180,9 +211,14 @@ class DetectWorker:
         self._thread.join(timeout)
         return not self._thread.is_alive()
 
-    def _ready(self, now: float) -> tuple[list[tuple[CameraSlot, Frame]], float]:
-        """Slots with a new frame due now, and how long until the next one is due (if none is)."""
+    def _ready(
+        self, now: float
+    ) -> tuple[list[tuple[CameraSlot, Frame]], list[tuple[CameraSlot, Frame]], float]:
+        """Slots with a new frame due now; those whose due frame has not changed since their last
+        pass and whose carried count is due (:meth:`_unchanged`); and how long until the next one
+        is due (if none is)."""
         ready: list[tuple[CameraSlot, Frame]] = []
+        carried: list[tuple[CameraSlot, Frame]] = []
         wait = 0.5
         for slot in self.slots:
             if not self.claims(slot):
@@ -193,14 +229,45 @@ class DetectWorker:
             if now < slot.next_due:
                 wait = min(wait, slot.next_due - now)
                 continue
+            if self._unchanged(slot, frame, now):
+                wait = min(wait, slot.last_pass + self.max_carry_s - now)
+                if now >= slot.next_carry:
+                    carried.append((slot, frame))
+                else:
+                    wait = min(wait, slot.next_carry - now)
+                continue
             ready.append((slot, frame))
-        ready.sort(key=lambda item: (item[0].next_due, item[1].arrival))  # the longest waiting first
-        return ready[: self.max_batch], wait
+        # the longest waiting first: due earliest, then served longest ago (a camera whose newest
+        # frame is always fresh must not lose to the others every time), then the oldest frame
+        ready.sort(key=lambda item: (item[0].next_due, item[0].last_pass, item[1].arrival))
+        return ready[: self.max_batch], carried, max(wait, 0.0)
+
+    def _unchanged(self, slot: CameraSlot, frame: Frame, now: float) -> bool:
+        """Whether ``frame`` is not to be detected: gating is on, this worker with the same detector
+        ran the camera's last pass under ``max_carry_s`` ago, and the frame's ``thumbnail`` is a
+        ``near_duplicate`` of that pass's (``min_change``). The thumbnail (64x64 grey, from the
+        working frame) is computed once a frame, only for a frame due here."""
+        if self.max_carry_s <= 0 or slot.last_thumb is None or now - slot.last_pass >= self.max_carry_s:
+            return False
+        if slot.last_scoring is not self.scoring.get(self.key_of(slot)):
+            return False
+        index, _, unchanged = slot.checked
+        if index != frame.index:
+            thumb = thumbnail(frame.image)
+            unchanged = near_duplicate(thumb, slot.last_thumb, self.min_change)
+            slot.checked = (frame.index, thumb, unchanged)
+        return unchanged
 
     def _run(self) -> None:
         while not self._stop.is_set():
             self.wake.clear()
-            ready, wait = self._ready(time.monotonic())
+            ready, carried, wait = self._ready(time.monotonic())
+            for slot, frame in carried:
+                try:
+                    self._carry(slot, frame)
+                except Exception:
+                    self.errors += 1
+                    log.exception("camera %s: publishing a carried count failed (contained)", slot.config.id)
             if not ready:
                 if not self.idle():
                     self.wake.wait(wait)
@@ -211,7 +278,9 @@ class DetectWorker:
                 groups.setdefault(self.key_of(item[0]), []).append(item)
             for key, group in groups.items():
                 try:
+                    started = time.monotonic()
                     results = scoring[key].detector.detect_batch([frame.image for _, frame in group])
+                    self.pass_s = time.monotonic() - started
                 except Exception:
                     self.errors += 1
                     log.exception("detector failed on a batch of %d (contained; retrying in 1 s)", len(group))
@@ -378,6 +447,51 @@ class DetectWorker:
             lines=self._lines(step),
         )
         slot.cam.counters.detections_run += 1
+        self._passed(slot, frame, snapshot, scoring, now)
+        self._emit(slot, snapshot)
+
+    def _passed(
+        self, slot: CameraSlot, frame: Frame, snapshot: CountSnapshot, scoring: Scoring, now: float
+    ) -> None:
+        """Remember the pass for the gate: when, with what, its snapshot and (gating on) its thumbnail."""
+        slot.last_pass, slot.last_scoring, slot.last_snapshot = now, scoring, snapshot
+        slot.next_carry = now + max(self.interval_s(slot), self.pass_s)
+        if self.max_carry_s > 0:
+            index, thumb, _ = slot.checked
+            slot.last_thumb = thumb if index == frame.index and thumb is not None else thumbnail(frame.image)
+        else:
+            slot.last_thumb = None
+
+    def _carry(self, slot: CameraSlot, frame: Frame) -> None:
+        """Publish the camera's last pass again for ``frame``, which has not changed since: its count
+        (through the smoother, as a pass would), boxes, zones and lines stand, marked carried with
+        their age; its crossings and ended visits are not repeated. No detection runs."""
+        with slot.lock:
+            last = slot.last_snapshot
+            if last is None or frame.index <= slot.last_index:  # the other worker may have been faster
+                return
+            now = time.monotonic()
+            smoothed = slot.smoother.add(last.count)
+            snapshot = dataclasses.replace(
+                last,
+                smoothed=smoothed,
+                timestamp=frame.timestamp,
+                frame=frame.index,
+                latency_s=now - frame.arrival,
+                zones=tuple(dataclasses.replace(z, visits=()) for z in last.zones),
+                lines=tuple(dataclasses.replace(x, crossings=(), crossed_at=()) for x in last.lines),
+                carried_s=now - slot.last_pass,
+            )
+            slot.last_index = frame.index
+            slot.next_carry = now + max(self.interval_s(slot), self.pass_s)
+            if slot.overlay is not None:
+                slot.overlay = dataclasses.replace(slot.overlay, frame=frame.index, smoothed=smoothed)
+            self.carried += 1
+            slot.cam.counters.detections_carried += 1
+            self._emit(slot, snapshot)
+
+    def _emit(self, slot: CameraSlot, snapshot: CountSnapshot) -> None:
+        """Publish ``snapshot`` on the camera's hub and hand it to the sinks (contained)."""
         slot.cam.counts.publish(snapshot)
         for sink in self.sinks:
             try:

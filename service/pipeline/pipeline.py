@@ -61,14 +61,17 @@ class Pipeline:
                     counting=(countings or {}).get(camera.id),
                 )
             )
+        gate = model.max_carry_s, model.min_change
         self.detect = DetectWorker(
-            detector, self.slots, sinks=sinks, wake=self.wake, detectors=dict(camera_detectors or {})
-        )
+            detector, self.slots, sinks=sinks, wake=self.wake, detectors=dict(camera_detectors or {}),
+            max_carry_s=gate[0], min_change=gate[1],
+        )  # fmt: skip
         self.teacher: TeacherWorker | None = None
         if teacher is not None:
             self.teacher = TeacherWorker(
-                teacher, self.slots, self.detect, model.auto, sinks=sinks, wake=self.teacher_wake
-            )
+                teacher, self.slots, self.detect, model.auto, sinks=sinks, wake=self.teacher_wake,
+                max_carry_s=gate[0], min_change=gate[1],
+            )  # fmt: skip
         self.outputs = [CameraOutput(slot, video, nice=nice) for slot in self.slots]
 
     def _new_frame(self) -> None:

@@ -3,7 +3,9 @@ proven ones, on its own thread, so a teacher pass (about a second on 2 cores) ne
 
 It is a ``DetectWorker`` whose cameras are those counting with the teacher (``CameraSlot.
 counts_with_teacher``), one frame a pass, each camera at most ``teacher_hz`` times a second and the
-one that waited longest first (so several learning cameras share it fairly). When no camera is due it
+one that waited longest first (so several learning cameras share it fairly), and, as the SARM worker,
+a camera whose picture has not changed since its last teacher pass only every ``model.max_carry_s``
+(its count carried meanwhile). When no camera is due it
 audits one proven camera whose audit is due: SARM (the camera's detector, as the SARM worker runs it)
 and the teacher on the same newest frame, the two sets of boxes handed to the camera's lifecycle;
 where the teacher is unreliable (a dark or noisy frame) the audit abstains. The thread runs at a
@@ -44,8 +46,13 @@ class TeacherWorker(DetectWorker):
         sinks: Sequence[SnapshotSink] = (),
         wake: threading.Event | None = None,
         nice: int = TEACHER_NICE,
+        max_carry_s: float = 0.0,
+        min_change: float = 0.2,
     ) -> None:
-        super().__init__(teacher, slots, sinks=sinks, max_batch=1, wake=wake, name="teacher")
+        super().__init__(
+            teacher, slots, sinks=sinks, max_batch=1, wake=wake, name="teacher",
+            max_carry_s=max_carry_s, min_change=min_change,
+        )  # fmt: skip
         self.teacher, self.sarm, self.auto, self.nice = teacher, sarm, auto, nice
         self.audits = 0
         self.abstained = 0

@@ -27,9 +27,16 @@ def test_rest_results_are_typed_and_follow_the_daemon(client: OccupancyClient, m
     assert cameras[0].video is not None and cameras[0].video.codec.startswith("avc1.")
     assert (cameras[0].video.width, cameras[0].video.height) == (320, 320)
 
-    count = client.count("cam0")
+    passes: dict[int, float] = {}  # frame -> the pass's timestamp, as the pipeline published it
+    unsubscribe = module_daemon.hub.get("cam0").counts.subscribe(
+        lambda snap: passes.__setitem__(snap.frame, snap.timestamp), replay_latest=True
+    )
+    try:
+        count = client.count("cam0")
+    finally:
+        unsubscribe()
     assert count.camera == "cam0" and isinstance(count.count, int) and count.timestamp is not None
-    assert abs(count.timestamp - time.time()) < 30
+    assert count.frame in passes and count.timestamp == pytest.approx(passes[count.frame], abs=1e-3)
     detections = client.detections("cam0")
     assert detections.count == len(detections.detections) > 0
     assert all(len(d.box) == 5 and 0 <= d.score <= 1 for d in detections.detections)

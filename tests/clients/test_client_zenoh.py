@@ -10,7 +10,6 @@ import json
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -54,10 +53,17 @@ def zc(router: str, zenoh_daemon: Any) -> Iterator[ZenohOccupancyClient]:
         yield client
 
 
-def test_latest_count_from_the_queryable(zc: ZenohOccupancyClient) -> None:
-    count = wait_until(lambda: _try(lambda: zc.latest_count("cam0")), 10)
+def test_latest_count_from_the_queryable(zc: ZenohOccupancyClient, zenoh_daemon: Any) -> None:
+    passes: dict[int, float] = {}  # frame -> the pass's timestamp, as the pipeline published it
+    unsubscribe = zenoh_daemon.hub.get("cam0").counts.subscribe(
+        lambda snap: passes.__setitem__(snap.frame, snap.timestamp), replay_latest=True
+    )
+    try:
+        count = wait_until(lambda: _try(lambda: zc.latest_count("cam0")), 10)
+    finally:
+        unsubscribe()
     assert count is not None and count.camera == "cam0" and isinstance(count.count, int)
-    assert count.timestamp is not None and abs(count.timestamp - time.time()) < 30
+    assert count.frame in passes and count.timestamp == pytest.approx(passes[count.frame], abs=1e-3)
     assert [c.camera for c in zc.latest_counts()] == ["cam0"]
     with pytest.raises(ClientError) as err:
         zc.latest_count("nope", timeout=0.5)

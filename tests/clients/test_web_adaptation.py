@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from clients_support import PHONE
+from clients_support import PHONE, wait_until
 
 SETTINGS = {"cam0": {"adaptation": {"enabled": True, "frames": 2000, "interval_s": 3600}}}
 
@@ -51,14 +51,14 @@ def test_dashboard_shows_where_a_cameras_adaptation_stands(
         page.on("request", lambda r: asked.append(r.url.split("?")[0]))
         page.goto(f"http://127.0.0.1:{daemon.http_port}/")
         deadline = time.monotonic() + 60
+
+        def collecting(card: dict[str, Any] | None) -> bool:
+            return bool(card and card["state"] and "1/2000" in card["text"])
+
+        wait_until(lambda: collecting(read(page, "cam0")), 60, 0.3)
         cam0 = read(page, "cam0")
-        while time.monotonic() < deadline and not (cam0 and cam0["state"] and "1/2000" in cam0["text"]):
-            time.sleep(0.3)
-            cam0 = read(page, "cam0")
+        wait_until(lambda: bool((read(page, "lobby") or {}).get("loaded")), 60, 0.3)
         lobby = read(page, "lobby")
-        while time.monotonic() < deadline and not (lobby and lobby["loaded"]):
-            time.sleep(0.3)
-            lobby = read(page, "lobby")
         zones = "/cameras/lobby/zones"  # the lobby card's second round of figures: 30 s while live
         while time.monotonic() < deadline + 40 and sum(u.endswith(zones) for u in asked) < 2:
             page.wait_for_timeout(300)  # (Playwright delivers request events only inside its calls)

@@ -5,14 +5,13 @@ Phone (390x844, touch) and tablet (820x1180) viewports; screenshots go to ``test
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 from children import free_port
-from clients_support import PHONE, TABLET, WALL
+from clients_support import PHONE, TABLET, WALL, wait_until
 
 VIEWPORTS: dict[str, dict[str, Any]] = {"phone": PHONE, "tablet": TABLET}
 
@@ -44,12 +43,12 @@ def new_page(browser: Any) -> Iterator[Any]:
 def poll(page: Any, expression: str, predicate: Any, timeout: float) -> list[Any]:
     """Evaluate ``expression`` every 0.2 s until ``predicate(values)`` or ``timeout``; all values."""
     values: list[Any] = []
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+
+    def holds() -> bool:
         values.append(page.evaluate(expression))
-        if predicate(values):
-            break
-        time.sleep(0.2)
+        return bool(predicate(values))
+
+    wait_until(holds, timeout, 0.2)
     return values
 
 
@@ -109,7 +108,8 @@ def test_wall_display_total_is_the_sum_of_the_cards(
     boxes = page.evaluate("[...document.querySelectorAll('.card')].map(c => c.getBoundingClientRect().top)")
     assert len(set(boxes)) == 1  # side by side on a wide screen
     assert no_sideways_scroll(page)
-    time.sleep(1.0)
+    thumbs = "[...document.querySelectorAll('.thumb img')].every(i => i.naturalWidth > 0)"
+    poll(page, thumbs, lambda v: v[-1], 15)  # the screenshot with its pictures
     page.screenshot(path=str(artifacts / "dashboard-wall.png"))
 
 
@@ -132,15 +132,14 @@ def test_viewer_plays_the_stream_near_the_live_edge(
     fit = page.evaluate(f"getComputedStyle({PLAYER}.video).objectFit")
     assert fit == "contain"
     assert no_sideways_scroll(page)
-    page.mouse.move(10, 10)  # show the controls for the screenshot
-    time.sleep(0.3)
+    page.mouse.move(10, 10)  # show the controls for the screenshot (they fade in)
+    shown = "getComputedStyle(document.querySelector('.stage .overlay-top')).opacity"
+    assert poll(page, shown, lambda v: v[-1] == "1", 10)[-1] == "1"
     page.screenshot(path=str(artifacts / f"viewer-{name}.png"))
     size = VIEWPORTS[name]["viewport"]
     page.set_viewport_size({"width": size["height"], "height": size["width"]})  # rotated
-    time.sleep(0.3)
-    rect = page.evaluate(
-        f"(() => {{ const r = {PLAYER}.getBoundingClientRect(); return [r.width, r.height]; }})()"
-    )
+    rect_expr = f"(() => {{ const r = {PLAYER}.getBoundingClientRect(); return [r.width, r.height]; }})()"
+    rect = poll(page, rect_expr, lambda v: v[-1] == [size["height"], size["width"]], 10)[-1]
     assert rect == [size["height"], size["width"]]  # the player fills the rotated screen
     assert no_sideways_scroll(page)
     assert page.evaluate("document.documentElement.scrollHeight <= window.innerHeight")

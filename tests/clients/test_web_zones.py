@@ -4,11 +4,10 @@ middle); camera ``lobby`` has neither, so its card shows no zone or line block."
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Any
 
-from clients_support import PHONE
+from clients_support import PHONE, wait_until
 
 ANALYTICS = {
     "cam0": {
@@ -63,18 +62,15 @@ def test_dashboard_shows_zone_and_line_figures_only_on_cameras_that_have_them(
         page = context.new_page()
         page.on("pageerror", lambda err: errors.append(str(err)))
         page.goto(f"http://127.0.0.1:{daemon.http_port}/")
-        deadline = time.monotonic() + 60
+
+        def figures(card: dict[str, Any] | None) -> bool:
+            return bool(card and is_number(card["zoneCount"]) and card["lineIn"])
+
+        wait_until(lambda: figures(read_card(page, "cam0")), 60, 0.3)
         shown = read_card(page, "cam0")
-        while time.monotonic() < deadline and not (
-            shown and is_number(shown["zoneCount"]) and shown["lineIn"]
-        ):
-            time.sleep(0.3)
-            shown = read_card(page, "cam0")
         # the lobby card has fetched its (empty) zones and lines at least once
         loaded = "document.querySelector('[data-camera=lobby]')?.dataset.figures === 'loaded'"
-        while time.monotonic() < deadline and not page.evaluate(loaded):
-            time.sleep(0.3)
-        lobby_loaded = bool(page.evaluate(loaded))
+        lobby_loaded = bool(wait_until(lambda: page.evaluate(loaded), 60, 0.3))
         lobby = read_card(page, "lobby")
         page.screenshot(path=str(artifacts / "dashboard-zones-phone.png"), full_page=True)
     finally:
@@ -108,13 +104,12 @@ def test_dashboard_takes_zone_and_line_figures_from_the_events_websocket(browser
         context.route("**/api/v1/cameras/*/lines*", refuse)
         page = context.new_page()
         page.goto(f"http://127.0.0.1:{daemon.http_port}/")
-        deadline = time.monotonic() + 60
+
+        def figures(card: dict[str, Any] | None) -> bool:
+            return bool(card and is_number(card["zoneCount"]) and is_number(card["lineIn"]))
+
+        wait_until(lambda: figures(read_card(page, "cam0")), 60, 0.3)
         shown = read_card(page, "cam0")
-        while time.monotonic() < deadline and not (
-            shown and is_number(shown["zoneCount"]) and is_number(shown["lineIn"])
-        ):
-            time.sleep(0.3)
-            shown = read_card(page, "cam0")
         figures_loaded = page.evaluate("document.querySelector('[data-camera=cam0]').dataset.figures")
     finally:
         context.close()

@@ -6,7 +6,6 @@ import os
 import signal
 import sys
 import threading
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
 
 import daemon_media as dm
+from polling import wait_until
 from rtsp_camera import RtspCamera
 
 from service.app import Daemon
@@ -183,8 +183,9 @@ def test_rtsp_camera_restart_and_resolution_change_keep_the_url_working(tmp_path
             camera = RtspCamera(port, size=(256, 192), fps=15).start()  # back, at another resolution
             cam = daemon.hub.get("cam0")
             assert cam is not None
-            while cam.counters.reconnects == reconnects:  # the source reopened (test timeout bounds it)
-                time.sleep(0.1)
+            assert wait_until(lambda: cam.counters.reconnects > reconnects, 120, 0.1), (
+                "the source never reopened"
+            )
             after, first_key = read_frames(served.url(None, None), 10)
             assert first_key and len(after) >= 10
             assert {(f.width, f.height) for f in after} == size  # the output keeps its size (letterboxed)
@@ -205,8 +206,7 @@ def test_rtsp_server_process_that_dies_is_started_again_on_the_same_port(tmp_pat
         pid = publisher.pid
         assert pid is not None
         os.kill(pid, signal.SIGKILL)
-        while publisher.restarts == 0:  # (the test timeout bounds the wait)
-            time.sleep(0.1)
+        assert wait_until(lambda: publisher.restarts > 0, 120, 0.1), "the RTSP server was not started again"
         assert publisher.pid not in (None, pid) and publisher.port == config.rtsp.port
         frames, first_key = read_frames(url, 5)
         assert first_key and len(frames) >= 5

@@ -70,13 +70,22 @@ class Served:
         return httpx.get(self.url + path, timeout=5.0)
 
     def wait_count(self, camera: str, timeout: float = 30.0) -> dict[str, object]:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            r = self.get(f"/api/v1/cameras/{camera}/count")
-            if r.status_code == 200:
-                return r.json()  # type: ignore[no-any-return]
-            time.sleep(0.2)
-        raise AssertionError(f"no count for {camera}")
+        """The camera's count document, once the API answers it."""
+
+        def answered() -> httpx.Response | None:
+            response = self.get(f"/api/v1/cameras/{camera}/count")
+            return response if response.status_code == 200 else None
+
+        answer = wait_until(answered, timeout, 0.2)
+        assert answer is not None, f"no count for {camera}"
+        return answer.json()  # type: ignore[no-any-return]
+
+    def metric(self, name: str) -> float:
+        """The value of the ``/metrics`` line that starts with ``name`` (0.0 when there is none)."""
+        for line in self.get("/metrics").text.splitlines():
+            if line.startswith(name):
+                return float(line.rsplit(" ", 1)[1])
+        return 0.0
 
     def stop(self) -> None:
         if self.proc.poll() is None:
@@ -134,7 +143,8 @@ def test_sigterm_stops_flushes_history_and_exits_0(media: dict[str, Path], tmp_p
         served.wait_serving()
         first = served.wait_count("lobby")
         assert first["count"] == 16
-        time.sleep(2.5)
+        second = str(first["timestamp"])[:19]  # "2026-01-01T12:00:00": a history row per second
+        assert wait_until(lambda: str(served.wait_count("lobby")["timestamp"])[:19] > second, 30, 0.2)
         stop_at = time.time()
         served.proc.send_signal(signal.SIGTERM)
         code = served.proc.wait(60)  # TimeoutExpired if SIGTERM does not stop it
@@ -207,18 +217,14 @@ def test_absent_camera_reconnects_others_run_and_no_credentials_leak(
     try:
         served.wait_serving()
         assert served.wait_count("cam0")["count"] == 16
-        deadline = time.monotonic() + 20
-        states: dict[str, str] = {}
-        while time.monotonic() < deadline:
-            states = {c["id"]: c["state"] for c in served.get("/api/v1/cameras").json()}
-            if states.get("cam1") == "reconnecting":
-                break
-            time.sleep(0.3)
-        assert states == {"cam0": "streaming", "cam1": "reconnecting"}
+        states = lambda: {c["id"]: c["state"] for c in served.get("/api/v1/cameras").json()}  # noqa: E731
+        assert wait_until(lambda: states().get("cam1") == "reconnecting", 60, 0.3), states()
+        assert states() == {"cam0": "streaming", "cam1": "reconnecting"}
         bodies = [
             served.get(p).text for p in ("/api/v1/cameras", "/api/v1/health", "/api/v1/cameras/cam1/count")
         ]
-        time.sleep(2.0)  # a few reconnect attempts in the log
+        reconnects = 'occupancy_reconnects_total{camera="cam1"}'
+        assert wait_until(lambda: served.metric(reconnects) >= 3, 60, 0.3), "fewer than 3 reconnect attempts"
         served.proc.send_signal(signal.SIGTERM)
         assert served.proc.wait(10) == 0
     finally:
@@ -365,9 +371,7 @@ def test_sighup_reloads_the_weights_file_without_a_restart(media: dict[str, Path
         shutil.copyfile(other, weights)
         os.utime(weights, (1, 1))  # same size as before; an unchanged-looking file waits for SIGHUP
         served.proc.send_signal(signal.SIGHUP)
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and served.get("/api/v1/cameras/lobby/count").json()["count"] == 16:
-            time.sleep(0.2)
+        wait_until(lambda: served.get("/api/v1/cameras/lobby/count").json()["count"] != 16, 60, 0.2)
         count = served.get("/api/v1/cameras/lobby/count").json()["count"]
         assert count != 16 and served.proc.poll() is None  # new weights, same process
     finally:

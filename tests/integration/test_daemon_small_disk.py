@@ -6,7 +6,6 @@ Real daemon (in-process: pipeline, SQLite, uvicorn on loopback), real tmpfs (ski
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import httpx
@@ -39,7 +38,10 @@ def test_full_data_dir_at_start_history_comes_back_without_a_restart(
         assert health["status"] == "degraded" and "store" in health["degraded"], health
         history = httpx.get(f"{base}/api/v1/cameras/cam0/history", timeout=5)
         assert history.status_code == 503
-        time.sleep(3.0)  # a few tries fail while the disk stays full
+        store = daemon.store
+        assert store is not None and not store.opened
+        tries = store.open_attempts
+        assert wait_until(lambda: store.open_attempts >= tries + 2, 60), "the store stopped trying to open"
         assert httpx.get(f"{base}/api/v1/cameras/cam0/history", timeout=5).status_code == 503
         filler.unlink()  # the operator frees space
         assert wait_until(

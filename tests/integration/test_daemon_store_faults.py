@@ -31,14 +31,20 @@ def test_disk_full_degrades_and_recovers(small_disk: Path, tmp_path: Path) -> No
         assert cam is not None
         encoded = cam.counters.frames_encoded
         runs = cam.counters.detections_run
-        time.sleep(1.0)
-        assert cam.counters.frames_encoded > encoded and cam.counters.detections_run > runs  # still serving
+        assert wait_until(  # still serving while the writes fail
+            lambda: cam.counters.frames_encoded > encoded and cam.counters.detections_run > runs, 30
+        ), "the pipeline stopped while the history writes failed"
         if daemon.http_port is not None:
             health = httpx.get(f"http://127.0.0.1:{daemon.http_port}/api/v1/health", timeout=5).json()
             assert "store" in str(health)
         assert store.pending > 0 or store.reserve_released  # failing, or writing into the reserve
         filler.unlink()
+        freed = int(time.time())
         assert wait_until(lambda: "store" not in daemon.hub.degraded, 20), "history did not recover"
-        assert wait_until(lambda: store.pending <= 2, 5)
-        newest = store.query("cam0", 0, time.time() + 10)
-        assert newest and newest[-1].start >= int(time.time()) - 3
+        assert wait_until(lambda: store.pending <= 2, 30)
+
+        def written_since_freed() -> bool:
+            newest = store.query("cam0", 0, time.time() + 10)
+            return bool(newest) and newest[-1].start >= freed
+
+        assert wait_until(written_since_freed, 30), "no row of after the disk was freed was written"

@@ -6,7 +6,6 @@ from __future__ import annotations
 import logging
 import socket
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -94,8 +93,13 @@ def test_router_killed_degrades_health_once_logged_then_back(
         assert api.gauge("occupancy_zenoh_link_up") == 0.0
         assert api.gauge('occupancy_degraded{part="zenoh"}') == 1.0
         assert "zenoh down" in daemon.status_line() and "degraded: zenoh" in daemon.status_line()
-        time.sleep(3.0)  # redials keep failing meanwhile: still one line
-        assert len(lines(caplog, "zenoh link lost")) == 1, caplog.text
+        assert daemon.zenoh is not None
+        published = daemon.zenoh.stats()["counts_published"]
+        assert wait_until(  # the daemon goes on (a dozen passes at 4 Hz) while the redials fail
+            lambda: daemon.zenoh.stats()["counts_published"] >= published + 12,
+            60,  # type: ignore[union-attr]
+        ), daemon.zenoh.stats()
+        assert len(lines(caplog, "zenoh link lost")) == 1, caplog.text  # still one line
 
         router.start()
         assert wait_until(lambda: "zenoh" not in api.degraded(), 30), api.degraded()

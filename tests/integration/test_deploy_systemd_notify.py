@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
-import time
+import sys
 from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
+
+from polling import wait_until
 
 from service.systemd_notify import SystemdNotifier, notify, watchdog_interval
 
@@ -48,22 +55,15 @@ def test_pings_while_healthy_withheld_when_not(tmp_path: Path) -> None:
         assert sock.recv(256).startswith(b"READY=1")
         assert sock.recv(256) == b"WATCHDOG=1"
         healthy[0] = False
-        time.sleep(0.2)
-        while True:  # drain pings sent before the flip
-            sock.settimeout(0.01)
-            try:
+        assert wait_until(lambda: notifier.missed >= 1, 10), "the notifier never saw the daemon unhealthy"
+        sock.setblocking(False)  # a ping is sent before the next check: all of them are here now
+        with contextlib.suppress(BlockingIOError):
+            while True:  # drain pings sent before the flip
                 sock.recv(256)
-            except TimeoutError:
-                break
         missed = notifier.missed
-        time.sleep(0.3)
-        assert notifier.missed >= missed + 2
-        sock.settimeout(0.05)
-        try:
-            got = sock.recv(256)
-        except TimeoutError:
-            got = b""
-        assert got == b"", "no ping while unhealthy"
+        assert wait_until(lambda: notifier.missed >= missed + 2, 10), "the notifier stopped checking"
+        with pytest.raises(BlockingIOError):
+            sock.recv(256)  # no ping while unhealthy
         notifier.stop()
         sock.settimeout(2.0)
         assert sock.recv(256) == b"STOPPING=1"

@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 import zenoh
-from test_mesh_aggregate import ROUTER_SCRIPT, Child, Totals, free_port
+from test_mesh_aggregate import ROUTER_SCRIPT, Child, Totals, free_port, wait_until
 
 from service.aggregate.config import AggregateConfig
 from service.aggregate.service import Aggregator
@@ -111,15 +111,20 @@ def test_two_daemons_through_a_router(tmp_path: Path) -> None:
             child.start(timeout=60)
             assert child.first_line.startswith("serving http://"), child.first_line
         totals.wait_for(complete, 30)
-        time.sleep(2.0)
-        docs = [d for d in totals.of("floor") if d["complete"]]
+
+        def complete_docs_seen() -> list[dict[str, Any]]:
+            """Two complete totals or more, once the counts they sum reached this test's subscriber too."""
+            docs = [d for d in totals.of("floor") if d["complete"]]
+            return docs if len(docs) >= 2 and all(complete_and_seen(d) for d in docs) else []
+
+        docs = wait_until(complete_docs_seen, 60)
+        assert docs, [d for d in totals.of("floor") if d["complete"]]
         for doc in docs:
             check(doc)
-        assert len(docs) >= 2
 
         killed = time.monotonic()
         daemons["west"].kill()
-        stale = totals.wait_for(lambda d: d["stale"] == ["west"], STALE_AFTER_S + 4, after=killed)
+        stale = totals.wait_for(lambda d: d["stale"] == ["west"], 60, after=killed)
         check(stale)
         print(f"west stale {time.monotonic() - killed:.2f} s after SIGKILL (stale_after {STALE_AFTER_S} s)")
 
@@ -129,7 +134,7 @@ def test_two_daemons_through_a_router(tmp_path: Path) -> None:
         print(f"west rejoined {time.monotonic() - restarted:.2f} s after its restart")
 
         router.kill()
-        time.sleep(1.0)
+        assert wait_until(lambda: not list(session.info.routers_zid()), 30), "the killed router still linked"
         router.start()
         restarted = time.monotonic()
         check(totals.wait_for(complete_and_seen, 20, after=restarted + 0.5))

@@ -9,7 +9,8 @@ import socket
 import subprocess
 import sys
 import tempfile
-import time
+
+from polling import wait_until
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -59,24 +60,27 @@ class Child:
         return "".join(self.stderr.readlines()[-lines:])
 
     def start(self, timeout: float = 15.0) -> Child:
-        deadline = time.monotonic() + timeout
-        while True:
-            self.proc = subprocess.Popen(
-                self.args,
-                cwd=REPO,
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-                stderr=self.stderr,
-                text=True,
-            )
-            assert self.proc.stdout is not None
-            self.first_line = self.proc.stdout.readline()
-            if self.first_line:
-                return self
-            self.proc.wait()  # e.g. a router whose port is not free again yet
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"{self.args} did not start")
-            time.sleep(0.2)
+        """Start it, again while it exits before its first line (for up to ``timeout`` s)."""
+        if not wait_until(self._start_once, timeout, 0.2):
+            raise RuntimeError(f"{self.args} did not start")
+        return self
+
+    def _start_once(self) -> bool:
+        """Start the process; whether it printed its first line (else it has exited)."""
+        self.proc = subprocess.Popen(
+            self.args,
+            cwd=REPO,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self.stderr,
+            text=True,
+        )
+        assert self.proc.stdout is not None
+        self.first_line = self.proc.stdout.readline()
+        if self.first_line:
+            return True
+        self.proc.wait()  # e.g. a router whose port is not free again yet
+        return False
 
     def kill(self) -> None:
         if self.proc is not None and self.proc.poll() is None:

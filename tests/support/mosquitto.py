@@ -16,6 +16,7 @@ import socket
 import subprocess
 import threading
 import time
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,7 @@ import paho.mqtt.client as paho
 import pytest
 from children import free_port
 from paho.mqtt.enums import CallbackAPIVersion
+from polling import wait_until
 
 MOSQUITTO = shutil.which("mosquitto") or (
     "/usr/sbin/mosquitto" if os.path.exists("/usr/sbin/mosquitto") else None
@@ -147,17 +149,21 @@ class Broker:
         self.proc = subprocess.Popen(
             [MOSQUITTO, "-c", str(self.config)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
         )
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                err = self.proc.stderr.read().decode() if self.proc.stderr else ""
-                raise RuntimeError(f"mosquitto exited: {err} {self.log_text()[-2000:]}")
-            try:
-                with socket.create_connection((self.host, self.port), timeout=0.5):
-                    return self
-            except OSError:
-                time.sleep(0.05)
-        raise RuntimeError("mosquitto did not listen")
+        if not wait_until(self.listening, timeout):
+            raise RuntimeError("mosquitto did not listen")
+        return self
+
+    def listening(self) -> bool:
+        """Whether the started broker accepts a connection now; RuntimeError once it has exited."""
+        assert self.proc is not None
+        if self.proc.poll() is not None:
+            err = self.proc.stderr.read().decode() if self.proc.stderr else ""
+            raise RuntimeError(f"mosquitto exited: {err} {self.log_text()[-2000:]}")
+        try:
+            with socket.create_connection((self.host, self.port), timeout=0.5):
+                return True
+        except OSError:
+            return False
 
     def log_text(self) -> str:
         return self.log.read_text(errors="replace") if self.log.exists() else ""
@@ -289,14 +295,23 @@ def retained(
     subscriber is asked again (every few tenths of a second) until ``expect`` holds of its retained
     messages or ``timeout`` passed; the last answer is returned. ``login``: :class:`Probe`'s
     ``username``, ``password``, ``tls``."""
-    deadline = time.monotonic() + timeout
-    while True:
-        with Probe(broker, topics, **login) as probe:
-            quiet_since, seen = time.monotonic(), 0
-            while time.monotonic() - quiet_since < 0.3 and time.monotonic() < deadline:
-                time.sleep(0.05)
-                if probe.mark() != seen:
-                    quiet_since, seen = time.monotonic(), probe.mark()
-            found = {m.topic: m for m in probe.messages if m.retain}
-        if expect(found) or time.monotonic() > deadline:
-            return found
+    answers: list[dict[str, Received]] = []
+
+    def expected() -> bool:
+        answers.append(retained_now(broker, topics, **login))
+        return expect(answers[-1])
+
+    wait_until(expected, timeout, 0.2)
+    return answers[-1]
+
+
+def retained_now(broker: Broker, topics: tuple[str, ...], **login: Any) -> dict[str, Received]:
+    """The retained messages a client that subscribes to ``topics`` now gets: ``{topic: message}``.
+
+    The broker sends them on the subscription, before anything published after it: once a message
+    the probe sends itself after subscribing comes back, every retained message is in."""
+    sentinel = f"probe-end/{uuid.uuid4().hex}"
+    with Probe(broker, (*topics, sentinel), **login) as probe:
+        probe.publish(sentinel, b"end")
+        assert probe.wait_topic(sentinel, timeout=10), "the broker never sent the probe its own message"
+        return {m.topic: m for m in probe.messages if m.retain}

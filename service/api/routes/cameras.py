@@ -112,6 +112,8 @@ def count_body(ctx: ApiContext, cam: CameraHub) -> bytes:
             smoothed=snap.smoothed,
             timestamp=iso_utc(snap.timestamp),
             frame=snap.frame,
+            carried=snap.carried,
+            carried_s=round(snap.carried_s or 0.0, 3),
             counting=counting_doc(cam),
         )
     body = doc.model_dump_json().encode()

@@ -205,3 +205,14 @@ def test_cross_fitted_counts_take_each_half_at_the_other_halfs_threshold() -> No
     # (count 1: the false box, error 0): 0.5; so frames 0 and 2 are counted at 0.5 (error 0), and
     # frames 0 and 2 fit best at 0.05 (error 0), at which frames 1 and 3 count 2 (error +1)
     assert cross_fitted_count_errors(far, thresholds=(0.05, 0.5, 0.95)).tolist() == [0, 1, 0, 1]
+    # frames 0-1 and 2-3 as two bursts: each burst is counted at the threshold the other fits best,
+    # so no frame's threshold comes from a frame of its own burst
+    bursts = cross_fitted_count_errors(far, thresholds=(0.05, 0.5, 0.95), group=lambda image: int(image) // 2)
+    assert bursts.tolist() == [0, 0, 0, 0]
+
+
+def test_a_burst_frame_belongs_to_its_held_back_frame() -> None:
+    from models.train.adapt import burst_of
+
+    names = ("frame_00002", "frame_00002~-1", "frame_00002~+2", "cam-1", "cam-1~+1")
+    assert [burst_of(n) for n in names] == ["frame_00002"] * 3 + ["cam-1"] * 2

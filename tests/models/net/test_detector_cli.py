@@ -140,7 +140,7 @@ def test_detector_bench_runs_and_reports_json(capsys: pytest.CaptureFixture[str]
     assert (result["backend"], result["threads"], result["runs"]) == ("torch", 1, 1)
     assert "reference_forward_ms" not in result  # --no-reference
     # The counts it reports are those of the network it timed (seed 0, random init) on its frame.
-    from models.bench.detector import _frame
+    from bench.detector import _frame
     from models.detector import Detector
     from models.net import build_model
 

@@ -1,5 +1,5 @@
 """The teacher's speed settings (issue 29): other window shapes through the same network, batching,
-the plan cache, and the remap cut the profile compares with the warp (``models.teacher.profile``)."""
+the plan cache, and the remap cut the profile compares with the warp (``bench.teacher_profile``)."""
 
 from __future__ import annotations
 
@@ -118,7 +118,7 @@ def test_window_plans_are_made_once_per_frame_size_and_disc() -> None:
 
 
 def test_one_remap_from_maps_cuts_what_the_warps_cut() -> None:
-    from models.teacher.profile import remap_cut, remap_maps
+    from bench.teacher_profile import remap_cut, remap_maps
 
     frame = cv2.imread(str(ASTRONAUT))
     frame = cv2.resize(frame, (900, 700))

@@ -17,7 +17,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))  # cli_
 from cli_args import flags
 from teacher_support import person_in_fisheye
 
-from models.train.adapt import distinct_frames, near_duplicate, split_holdout, thumbnail, too_few_frames
+from models.change import near_duplicate, thumbnail
+from models.train.adapt import distinct_frames, split_holdout, too_few_frames
 from models.weights import WeightsMeta, load_weights, save_weights
 from service.cli import main
 
@@ -110,6 +111,49 @@ def test_adapt_end_to_end_writes_weights_with_the_adaptation_recorded(
     assert len(detector.detect(cv2.imread(str(camera / "f00.png")))) >= 0
 
 
+def test_a_held_back_frame_is_labelled_across_its_burst(
+    tiny_init: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The teacher misses the person on held-back frame g02 (black) but sees them in the four frames
+    of its burst, two before and two after: its label is the person, filled in between them; the
+    burst's frames are not labelled themselves."""
+    camera, bursts = tmp_path / "camera", tmp_path / "bursts"
+    camera.mkdir()
+    for i in range(8):
+        frame = person_in_fisheye(45.0 * i, size=384)[0] if i != 2 else np.zeros((384, 384, 3), np.uint8)
+        cv2.imwrite(str(camera / f"g{i:02d}.png"), frame)
+    (bursts / "g02").mkdir(parents=True)
+    for k in (-2, -1, 1, 2):
+        cv2.imwrite(str(bursts / "g02" / f"{k:+d}.jpg"), person_in_fisheye(90.0 + 2.0 * k, size=384)[0])
+    out, work = tmp_path / "site.pt", tmp_path / "work"
+    options = flags(source=camera, out=out, weights=tiny_init, minutes="0.02", threads="1", holdout="0.25")
+    argv = ["adapt", *options, *flags(bursts=bursts, work=work, no_progress=True, json=True)]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["holdout_frames"] == 2 and summary["frames"] == 8
+    raw, refined = (
+        json.loads((work / d / "annotations.json").read_text()) for d in ("holdout", "holdout-counts")
+    )
+    assert sorted(im["id"] for im in raw["images"]) == ["g02", "g06"]  # the count check's has the burst too
+    assert sorted(im["id"] for im in refined["images"]) == [
+        "g02",
+        "g02~+1",
+        "g02~+2",
+        "g02~-1",
+        "g02~-2",
+        "g06",
+    ]
+    assert not [a for a in raw["annotations"] if a["image_id"] == "g02" and not a["ignore"]]  # the teacher's
+    people = [a for a in refined["annotations"] if a["image_id"] == "g02" and not a["ignore"]]
+    assert len(people) == 1 and people[0]["source"] == "filled"
+    expected = person_in_fisheye(90.0, size=384)[1]  # halfway between the frames either side
+    assert (
+        np.hypot(people[0]["bbox"][0] - expected[0], people[0]["bbox"][1] - expected[1]) < 0.1 * expected[3]
+    )
+    _, meta = load_weights(out)
+    assert meta.recipe["adapt"]["teacher_filled"] >= 1 and meta.recipe["adapt"]["holdout_count_frames"] == 6
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
@@ -117,6 +161,7 @@ def test_adapt_end_to_end_writes_weights_with_the_adaptation_recorded(
         (["--out", "{tmp}/site.onnx"], ".pt"),
         (["--weights", "{tmp}/none.pt"], "--weights"),
         (["--holdout", "1.5"], "holdout"),
+        (["--bursts", "{tmp}/no-such-folder"], "--bursts"),
     ],
 )
 def test_adapt_bad_input_exits_2(

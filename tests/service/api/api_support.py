@@ -13,12 +13,12 @@ from typing import Any
 import httpx
 import pytest
 
+from bench.synthetic_feed import SyntheticFeed, synthetic_hub
 from service.api import create_app
 from service.api.context import ApiContext
 from service.api.server import ApiServer
 from service.config.model import HttpConfig
 from service.hub import Hub
-from service.synthetic_feed import SyntheticFeed, synthetic_hub
 from service.types import CameraId, CrossingHistory, HistoryPoint, VisitHistory
 
 WIDTH, HEIGHT = 320, 240

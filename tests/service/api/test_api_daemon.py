@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -44,13 +43,10 @@ def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
 def test_api_on_the_real_daemon_counts_history_and_video(daemon, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     url = f"http://127.0.0.1:{daemon.http_port}"
     cam = daemon.hub.get("cam0")
-    deadline = time.monotonic() + 30
     with httpx.Client(base_url=url, timeout=10) as http:
-        while time.monotonic() < deadline:
-            count = http.get("/api/v1/cameras/cam0/count").json()
-            if count["count"] is not None and cam.video_format is not None:
-                break
-            time.sleep(0.2)
+        counted = lambda: http.get("/api/v1/cameras/cam0/count").json()["count"] is not None  # noqa: E731
+        assert wait_until(lambda: counted() and cam.video_format is not None, 30, 0.2), "no count or video"
+        count = http.get("/api/v1/cameras/cam0/count").json()
         assert isinstance(count["count"], int) and count["timestamp"].endswith("Z")
         hist: dict[str, Any] = {"points": []}
 

@@ -17,6 +17,7 @@ import m3u8
 import numpy as np
 import pytest
 from api_support import HEIGHT, WIDTH
+from polling import wait_until
 
 from service.api import create_app
 from service.api.server import ApiServer
@@ -72,13 +73,16 @@ def complete(playlist: m3u8.M3U8) -> list[m3u8.Segment]:
     return [s for s in playlist.segments if s.uri]
 
 
-def wait_for_segments(client: httpx.Client, count: int) -> m3u8.M3U8:
-    """Poll the playlist until it lists ``count`` segments (the test timeout bounds the wait)."""
-    while True:
-        playlist = fetch_playlist(client)
-        if len(complete(playlist)) >= count:
-            return playlist
-        time.sleep(0.1)
+def wait_for_segments(client: httpx.Client, count: int, timeout: float = 120.0) -> m3u8.M3U8:
+    """Poll the playlist until it lists ``count`` finished segments; that playlist."""
+    listed: list[m3u8.M3U8] = []
+
+    def enough() -> bool:
+        listed.append(fetch_playlist(client))
+        return len(complete(listed[-1])) >= count
+
+    assert wait_until(enough, timeout, 0.1), f"fewer than {count} segments: {listed[-1].dumps()}"
+    return listed[-1]
 
 
 def decode(data: bytes) -> list[av.VideoFrame]:
@@ -128,14 +132,17 @@ def test_hls_playlist_stays_bounded_as_the_stream_runs(hls_serve: Callable[..., 
     seen: list[int] = []
     with live.client() as client:
         first = wait_for_segments(client, 1).media_sequence
-        while not seen or seen[-1] < first + 12:  # until a dozen segments have slid by
+
+        def a_dozen_slid_by() -> bool:
             playlist = fetch_playlist(client)
             assert 1 <= len(complete(playlist)) <= 3
             numbers = [int(s.uri.split("-")[1].split(".")[0]) for s in complete(playlist)]
             assert numbers == list(range(playlist.media_sequence, playlist.media_sequence + len(numbers)))
             assert not seen or playlist.media_sequence >= seen[-1]
             seen.append(playlist.media_sequence)
-            time.sleep(0.05)
+            return seen[-1] >= first + 12
+
+        assert wait_until(a_dozen_slid_by, 120), seen
         # what slid out (beyond the two spares kept for slow players) is gone, the newest is there
         gone = client.get(f"{BASE}seg-{seen[-1] - 3}.m4s")
         assert gone.status_code == 404 and gone.json()["error"] == "segment_gone"
@@ -175,8 +182,7 @@ def test_hls_off_answers_404_and_an_idle_camera_stops_cutting(
     with live.client() as client:
         wait_for_segments(client, 1)
         assert cam.video.listener_count == 1  # the fanout, for the segmenter
-        while cam.video.listener_count:  # no more requests: it lets go of the camera
-            time.sleep(0.1)
+        assert wait_until(lambda: not cam.video.listener_count, 60, 0.1), "it never let go of the camera"
         assert "cam0" not in live.server.app.state.api._hls
         assert not [r for r in caplog.records if r.levelno >= logging.ERROR]  # it let go cleanly
         assert complete(wait_for_segments(client, 1))  # a new request starts it again
@@ -212,14 +218,18 @@ def test_hls_new_parameter_sets_start_a_new_init_behind_a_discontinuity(
         wait_for_segments(client, 2)
         live.feed.stop()  # the synthetic feed stops; this test's encoders take over the camera
         producer.start()
+
+        def two_sizes_listed() -> bool:
+            """Segments of the first size followed by segments of the second (asked for at the 6th)."""
+            playlist = fetch_playlist(client)
+            if len({s.init_section.uri for s in complete(playlist)}) >= 2:
+                return True
+            if size[0] == (WIDTH, HEIGHT) and playlist.media_sequence >= 6:
+                size[0] = (160, 120)
+            return False
+
         try:
-            while True:  # until segments of the first size are followed by segments of the second
-                playlist = fetch_playlist(client)
-                if len({s.init_section.uri for s in complete(playlist)}) >= 2:
-                    break
-                if size[0] == (WIDTH, HEIGHT) and playlist.media_sequence >= 6:
-                    size[0] = (160, 120)
-                time.sleep(0.05)
+            assert wait_until(two_sizes_listed, 120), "no segment of the second size"
         finally:
             stop.set()
             producer.join(5)

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import socket
-import time
 from collections.abc import Callable
 
 from api_support import Live
+from polling import wait_until
 
 
 def raw_request(live: Live, head: str) -> bytes:
@@ -51,10 +51,7 @@ def test_head_on_the_mjpeg_stream_ends_after_the_headers_and_frees_its_slot(live
         snapshot = http.head("/api/v1/cameras/cam0/snapshot.jpg")
         assert snapshot.status_code == 200 and snapshot.headers["content-type"] == "image/jpeg"
         assert int(snapshot.headers["content-length"]) > 0 and snapshot.content == b""
-    deadline = time.monotonic() + 10
-    while live.ctx.clients.total("mjpeg") and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert live.ctx.clients.total("mjpeg") == 0
+    assert wait_until(lambda: live.ctx.clients.total("mjpeg") == 0, 30), "the HEAD kept its slot"
 
 
 def test_options_answers_204_with_allow_and_405_says_the_same(live: Live) -> None:

@@ -7,6 +7,7 @@ import time
 import cv2
 import numpy as np
 from api_support import HEIGHT, WIDTH, Live, MemoryHistory
+from polling import wait_until
 
 
 def test_api_health_reports_cameras_and_degraded_parts(live: Live) -> None:
@@ -34,12 +35,18 @@ def test_api_count_and_detections_follow_the_hub(live: Live) -> None:
     with live.client() as http:
         count = http.get("/api/v1/cameras/cam0/count").json()
         dets = http.get("/api/v1/cameras/cam0/detections").json()
-        time.sleep(0.3)
-        later = http.get("/api/v1/cameras/cam0/count").json()
-    assert set(count) == {"v", "camera", "count", "smoothed", "timestamp", "frame", "counting"}
+
+        def later_pass() -> dict[str, object] | None:
+            doc: dict[str, object] = http.get("/api/v1/cameras/cam0/count").json()
+            return doc if doc["frame"] != count["frame"] else None
+
+        later = wait_until(later_pass, 30)
+    assert set(count) == {
+        "v", "camera", "count", "smoothed", "timestamp", "frame", "carried", "carried_s", "counting"
+    }  # fmt: skip
     assert count["counting"] is None  # a bare hub: no daemon said which detector counts
     assert count["camera"] == "cam0" and count["timestamp"].endswith("Z") and count["count"] >= 1
-    assert later["frame"] > count["frame"]
+    assert later is not None and later["frame"] > count["frame"]  # type: ignore[operator]
     assert dets["count"] == len(dets["detections"]) and len(dets["detections"][0]["bbox"]) == 5
 
 
@@ -150,9 +157,16 @@ def test_api_history_without_store_is_503(serve) -> None:  # type: ignore[no-unt
 
 
 def test_api_metrics_exposes_camera_and_client_figures(live: Live) -> None:
-    time.sleep(0.3)
-    with live.client() as http:
+    def latency_observed() -> str | None:
         text = http.get("/metrics").text
+        observed = [
+            ln for ln in text.splitlines() if ln.startswith("occupancy_frame_to_count_latency_seconds_count")
+        ]
+        return text if observed and float(observed[0].split()[-1]) > 0 else None
+
+    with live.client() as http:
+        text = wait_until(latency_observed, 30)
+    assert text is not None, "no frame-to-count latency observed"
     for name in (
         'occupancy_camera_fps{camera="cam0"}',
         'occupancy_camera_detect_hz{camera="cam0"}',
@@ -165,10 +179,6 @@ def test_api_metrics_exposes_camera_and_client_figures(live: Live) -> None:
         'occupancy_frame_to_count_latency_seconds_bucket{camera="cam0",le="0.025"}',
     ):
         assert name in text, name
-    observed = [
-        ln for ln in text.splitlines() if ln.startswith("occupancy_frame_to_count_latency_seconds_count")
-    ]
-    assert float(observed[0].split()[-1]) > 0
 
 
 def test_api_openapi_has_stable_ids_models_and_error_schema(live: Live) -> None:

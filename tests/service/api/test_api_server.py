@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import socket
 import threading
-import time
 
 import httpx
 import pytest
 from api_support import Live
+from polling import wait_until
 from starlette.requests import Request
 from starlette.responses import JSONResponse
 from starlette.types import Receive, Scope, Send
@@ -87,8 +87,7 @@ def _echo_server(max_bytes: int) -> tuple[object, int]:
         uvicorn.Config(BodyLimitMiddleware(echo, max_bytes), log_level="warning", lifespan="off")
     )
     threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True).start()
-    while not server.started:
-        time.sleep(0.01)
+    assert wait_until(lambda: server.started, 30, 0.01), "uvicorn did not start"
     return server, sock.getsockname()[1]
 
 

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import time
+from typing import Any
 
 from api_support import Live
+from polling import wait_until
 from websockets.sync.client import connect
 
 from service.types import CountSnapshot, Detection, LineFigure, ZoneFigure
@@ -25,12 +27,18 @@ def test_detections_carry_track_ids_over_http_and_ws(serve) -> None:  # type: ig
     assert cam is not None
     url = f"{live.ws_url}/api/v1/cameras/cam1/events"
     with connect(url, origin=live.url) as ws:  # type: ignore[arg-type]
-        time.sleep(0.3)  # the socket is subscribed
-        cam.counts.publish(_snapshot("cam1", 5))
-        event = {}
-        deadline = time.monotonic() + 5
-        while time.monotonic() < deadline and "detections" not in event:
-            event = json.loads(ws.recv(timeout=5))
+
+        def published_count() -> dict[str, Any] | None:
+            """Publish the snapshot (again: until the socket is subscribed); the next count event."""
+            cam.counts.publish(_snapshot("cam1", 5))
+            try:
+                event: dict[str, Any] = json.loads(ws.recv(timeout=0.5))
+            except TimeoutError:
+                return None
+            return event if "detections" in event else None
+
+        event = wait_until(published_count, 30, 0)
+    assert event is not None, "no count event on the socket"
     with live.client() as http:
         body = http.get("/api/v1/cameras/cam1/detections").json()
     assert [d.get("track_id") for d in body["detections"]] == [7, None]

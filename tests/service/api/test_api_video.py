@@ -6,12 +6,12 @@ import asyncio
 import json
 import struct
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import av
 import pytest
 from api_support import HEIGHT, WIDTH, Live, raw_ws_handshake
+from polling import wait_until
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
@@ -94,13 +94,6 @@ def _video_clients(live: Live) -> list[VideoClient]:
     return asyncio.run_coroutine_threadsafe(snapshot(), live.ctx.loop).result(timeout=30)
 
 
-def _poll(predicate: Callable[[], bool], what: str, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, f"no {what} within {timeout:.0f} s"
-        time.sleep(0.05)
-
-
 def test_api_slow_video_client_is_bounded_and_does_not_slow_the_pipeline(serve) -> None:  # type: ignore[no-untyped-def]
     live = serve(fps=30, feed={"noise": True, "bitrate_kbps": 20_000})
     items, nbytes = 20, 256 * 1024
@@ -112,9 +105,9 @@ def test_api_slow_video_client_is_bounded_and_does_not_slow_the_pipeline(serve) 
     sock, head = raw_ws_handshake("127.0.0.1", live.server.port, "/api/v1/cameras/cam0/video", rcvbuf=4096)
     assert b" 101 " in head
     try:
-        _poll(lambda: len(_video_clients(live)) == 1, "video client")
+        assert wait_until(lambda: len(_video_clients(live)) == 1, 60), "no video client"
         (slow,) = _video_clients(live)
-        _poll(lambda: slow.skips >= 1, "skip of the client that does not read")
+        assert wait_until(lambda: slow.skips >= 1, 60), "no skip of the client that does not read"
         # From now on it is stuck. A reading client beside it gets the stream, and the pipeline
         # keeps publishing: nothing waits for the stuck client.
         published0 = cam.video.published

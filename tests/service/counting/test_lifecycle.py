@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from service.config.model import AutoConfig
-from service.counting import AuditFrame, CameraCounting
+from service.counting import AuditFrame, CameraCounting, nearer_the_bar
 from service.types import Agreement, CountingPhase, CountingStatus
 
 BOXES = np.array([[100, 100, 30, 60, 0], [300, 120, 30, 60, 30]], dtype=np.float32)
@@ -40,7 +40,7 @@ def test_a_camera_learns_with_the_teacher_until_its_adapted_weights_agree(tmp_pa
     assert not c.adapted(Agreement(0.95, 1.4, 10, count_bias=-0.9))  # SARM counts 0.9 too few a frame
     assert not c.passes(Agreement(0.95, 0.8, 10, count_bias=0.6))
     assert c.passes(Agreement(0.95, 0.9, 10, count_bias=-0.2))  # some noise, no bias: passes
-    assert not c.passes(Agreement(0.95, 1.6, 10, count_bias=-0.2))  # too noisy (max_count_mae 1.0)
+    assert not c.passes(Agreement(0.95, 1.6, 10, count_bias=-0.2))  # too noisy (max_count_mae 1.5)
 
     assert c.adapted(Agreement(0.91, 0.2, 10))
     assert c.phase is CountingPhase.PROVEN and not c.uses_teacher and c.status.detector == "sarm"
@@ -95,3 +95,12 @@ def test_unreadable_state_starts_learning_and_a_missing_teacher_counts_with_sarm
         not alone.uses_teacher and alone.status.detector == "sarm" and "no model file" in alone.status.reason
     )
     assert not alone.audit_due(1e12)
+
+
+def test_a_round_nearer_the_bar_is_kept_though_its_ap50_gain_is_small() -> None:
+    start = Agreement(0.848, 1.6, 10, count_bias=-1.0)
+    assert nearer_the_bar(start, Agreement(0.854, 1.1, 10, count_bias=-0.7), 0.02)  # counts nearer
+    assert not nearer_the_bar(start, Agreement(0.854, 1.7, 10, count_bias=-1.0), 0.02)  # nothing gained
+    assert nearer_the_bar(start, Agreement(0.87, 2.0, 10, count_bias=-1.5), 0.02)  # AP50 up by min_gain
+    assert not nearer_the_bar(start, Agreement(0.80, 0.5, 10, count_bias=0.0), 0.02)  # AP50 fell
+    assert nearer_the_bar(Agreement(None, None, 0), Agreement(0.5, 2.0, 10), 0.02)  # nothing measured before

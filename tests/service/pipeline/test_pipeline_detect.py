@@ -12,7 +12,7 @@ import numpy as np
 from polling import wait_until
 
 from service.config.model import CameraConfig, CircleRoi, ModelConfig, VideoConfig
-from service.hub import Hub
+from service.hub import CameraHub, Hub
 from service.pipeline import Pipeline
 from service.sources.frame import Frame
 from service.types import CameraInfo, CountSnapshot, VideoSample
@@ -88,29 +88,49 @@ def test_frames_from_several_cameras_share_one_forward_pass(constant_detector) -
     assert pipeline.detect.passes == 1
 
 
-def test_detect_hz_limits_passes_per_camera(constant_detector) -> None:  # type: ignore[no-untyped-def]
+def put_encoded(pipeline: Pipeline, cam: CameraHub, index: int) -> None:
+    """Put frame ``index`` into camera ``a``'s mailbox and wait until the output has encoded it."""
+    pipeline.mailbox("a").put(frame(index))
+    assert wait_until(lambda: cam.counters.frames_encoded > index, 20), f"frame {index} was not encoded"
+
+
+def test_detect_hz_holds_passes_back_until_the_interval_is_over(constant_detector) -> None:  # type: ignore[no-untyped-def]
     hub = make_hub("a")
-    pipeline = Pipeline(
-        [CameraConfig(id="a", source="x")], hub, constant_detector, ModelConfig(detect_hz=2), VideoConfig()
-    )
+    cam = hub.get("a")
+    assert cam is not None
+    model = ModelConfig(detect_hz=0.01)  # a pass, then none for 100 s
+    pipeline = Pipeline([CameraConfig(id="a", source="x")], hub, constant_detector, model, VideoConfig())
     pipeline.start()
-    stop = threading.Event()
+    try:
+        put_encoded(pipeline, cam, 0)
+        assert wait_until(lambda: cam.counters.detections_run == 1, 20), "no first pass"
+        for i in range(1, 31):
+            put_encoded(pipeline, cam, i)
+    finally:
+        pipeline.stop()
+    # 30 newer frames annotated and encoded, none of them counted: the limit held them back
+    assert cam.counters.detections_run == 1 and cam.counters.frames_encoded == 31
 
-    def feed() -> None:
-        i = 0
-        while not stop.is_set():
-            pipeline.mailbox("a").put(frame(i))
-            i += 1
-            time.sleep(1 / 30)
 
-    feeder = threading.Thread(target=feed)
-    feeder.start()
-    time.sleep(2.2)
-    stop.set()
-    feeder.join()
-    pipeline.stop()
-    passes = hub.get("a").counters.detections_run  # type: ignore[union-attr]
-    assert 3 <= passes <= 6  # 2 Hz over ~2 s (first pass at once)
+def test_detect_hz_lets_passes_go_on_while_frames_come(constant_detector) -> None:  # type: ignore[no-untyped-def]
+    hub = make_hub("a")
+    cam = hub.get("a")
+    assert cam is not None
+    model = ModelConfig(detect_hz=20)
+    pipeline = Pipeline([CameraConfig(id="a", source="x")], hub, constant_detector, model, VideoConfig())
+    pipeline.start()
+    fed = 0
+
+    def three_passes() -> bool:
+        nonlocal fed
+        put_encoded(pipeline, cam, fed)
+        fed += 1
+        return cam.counters.detections_run >= 3
+
+    try:
+        assert wait_until(three_passes, 60, 0), f"{cam.counters.detections_run} passes for {fed} frames"
+    finally:
+        pipeline.stop()
 
 
 def test_every_frame_is_annotated_encoded_and_published(constant_detector) -> None:  # type: ignore[no-untyped-def]
@@ -192,13 +212,10 @@ def test_resolution_change_is_letterboxed_into_the_same_stream(constant_detector
     )
     pipeline.start()
     try:
-        for i in range(6):
-            pipeline.mailbox("a").put(frame(i, 320, 320))
-            time.sleep(1 / 15)
-        for i in range(6, 12):
-            pipeline.mailbox("a").put(frame(i, 320, 160))  # the camera switched to 2:1
-            time.sleep(1 / 15)
-        wait_until(lambda: len(samples) >= 12, 10)
+        for i in range(12):  # each frame waits for the last one's sample: a loaded machine drops none
+            height = 320 if i < 6 else 160  # then the camera switched to 2:1
+            pipeline.mailbox("a").put(frame(i, 320, height))
+            assert wait_until(lambda i=i: len(samples) > i, 10), f"no sample for frame {i}"
     finally:
         pipeline.stop()
     assert len(samples) == 12 and pipeline.outputs[0].errors == 0

@@ -55,7 +55,8 @@ def test_the_video_label_is_the_smoothed_count_rounded_with_the_raw_count_beside
     detector = ScriptedDetector([4, 4, 1])  # the third pass: raw 1, median of (4, 4, 1) = 4
     video = VideoConfig(max_side=160, gop=5)
     camera = CameraConfig(id="a", source="x", name="Hall")
-    pipeline = Pipeline([camera], hub, detector, ModelConfig(smoothing_window=3), video)
+    model = ModelConfig(smoothing_window=3, max_carry_s=0)  # one still picture: each frame detected
+    pipeline = Pipeline([camera], hub, detector, model, video)
     image = dm.moving_frame(0, 320, 320)
 
     def put(index: int) -> None:

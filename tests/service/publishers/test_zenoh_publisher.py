@@ -9,7 +9,14 @@ from pathlib import Path
 import pytest
 import zenoh
 from polling import wait_until
-from zenoh_support import RouterProcess, free_port, open_session, subscribed
+from zenoh_support import (
+    RouterProcess,
+    free_port,
+    open_session,
+    queryable_matched,
+    subscribed,
+    subscriber_matched,
+)
 
 from clients.wire import decode_video_attachment
 from service.config.model import ZenohConfig
@@ -39,7 +46,7 @@ def test_peer_publishes_every_kind_with_its_encoding_and_qos() -> None:
         subscribed("site/a/**", mode="peer", connect=[f"tcp/127.0.0.1:{port}"]) as got,
     ):
         assert wait_until(lambda: pub.connected, 10)
-        time.sleep(0.3)  # the subscription reaches the publisher's side
+        assert subscriber_matched(pub, "site/a/cam0/count"), "the subscription never reached the publisher"
         cam = hub.get("cam0")
         assert cam is not None
         cam.counts.publish(snapshot("cam0", 3, frame=7, ts=1_767_268_800.5))
@@ -59,6 +66,8 @@ def test_peer_publishes_every_kind_with_its_encoding_and_qos() -> None:
         "smoothed": 3.0,
         "timestamp": "2026-01-01T12:00:00.500Z",
         "frame": 7,
+        "carried": False,
+        "carried_s": 0.0,
     }
     assert got.on("/count")[-1]["key"] == "site/a/cam0/count"
     assert got.on("/count")[-1]["encoding"] == "application/json"
@@ -83,7 +92,7 @@ def test_client_of_router_and_count_queryable() -> None:
     querier = open_session("client", connect=[router.endpoint])
     try:
         assert wait_until(lambda: pub.connected, 10)
-        time.sleep(0.3)
+        assert queryable_matched(querier, "occupancy/cam0/count", "occupancy/cam1/count")
         replies = list(querier.get("occupancy/cam0/count", timeout=3))
         assert len(replies) == 1 and replies[0].err is not None  # nothing counted yet
         assert json.loads(replies[0].err.payload.to_bytes())["error"] == "no_count"
@@ -109,9 +118,11 @@ def test_router_mode_accepts_clients() -> None:
         subscribed("occupancy/*/count", connect=[f"tcp/127.0.0.1:{port}"]) as got,
     ):
         assert wait_until(lambda: pub.connected, 10)
-        time.sleep(0.3)
+        assert subscriber_matched(pub, "occupancy/cam0/count"), (
+            "the client's subscription never reached the router"
+        )
         hub.get("cam0").counts.publish(snapshot("cam0", 4, frame=3))  # type: ignore[union-attr]
-        assert got.wait_for(lambda: bool(got.on("/count")), 5)
+        assert got.wait_for(lambda: bool(got.on("/count")), 30)
         assert got.json_on("/count")[-1]["count"] == 4
 
 
@@ -128,7 +139,7 @@ def test_history_queryable_answers_ranges_and_rejects_bad_parameters(tmp_path: P
         querier = open_session("peer", connect=[f"tcp/127.0.0.1:{port}"])
         try:
             assert wait_until(lambda: pub.connected, 10)
-            time.sleep(0.3)
+            assert queryable_matched(querier, "occupancy/cam0/history")
 
             def ask(params: str) -> zenoh.Reply:
                 replies = list(querier.get(f"occupancy/cam0/history?{params}", timeout=3))
@@ -165,7 +176,7 @@ def test_history_queryable_without_store_says_so() -> None:
         querier = open_session("peer", connect=[f"tcp/127.0.0.1:{port}"])
         try:
             assert wait_until(lambda: pub.connected, 10)
-            time.sleep(0.3)
+            assert queryable_matched(querier, "occupancy/cam0/history")
             replies = list(querier.get("occupancy/cam0/history", timeout=3))
             assert replies[0].err is not None
             assert json.loads(replies[0].err.payload.to_bytes())["error"] == "history_unavailable"
@@ -193,7 +204,9 @@ def test_status_carries_the_counting_object_and_goes_out_again_when_it_changes()
         subscribed("occupancy/*/status", mode="peer", connect=[f"tcp/127.0.0.1:{port}"]) as got,
     ):
         assert wait_until(lambda: pub.connected, 10)
-        time.sleep(0.3)  # the subscription reaches the publisher's side
+        assert subscriber_matched(pub, "occupancy/cam0/status"), (
+            "the subscription never reached the publisher"
+        )
         cam.status.publish(CameraStatus("cam0", CameraState.STREAMING, 1_767_268_801.0, "ok"))
         assert got.wait_for(
             lambda: any(d["state"] == "streaming" and d.get("counting") for d in got.json_on("/status")), 10

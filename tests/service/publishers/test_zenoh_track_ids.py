@@ -7,7 +7,7 @@ from collections.abc import Callable
 
 import pytest
 from polling import wait_until
-from zenoh_support import Collector, free_port, subscribed
+from zenoh_support import Collector, free_port, subscribed, subscriber_matched
 
 from service.config.model import ZenohConfig
 from service.hub import Hub
@@ -28,7 +28,7 @@ def _published(snap: CountSnapshot, arrived: Callable[[Collector], object]) -> C
         subscribed("site/**", mode="peer", connect=[f"tcp/127.0.0.1:{port}"]) as got,
     ):
         assert wait_until(lambda: pub.connected, 10)
-        time.sleep(0.3)
+        assert subscriber_matched(pub, "site/cam0/detections"), "the subscription never reached the publisher"
         cam = hub.get("cam0")
         assert cam is not None
         cam.counts.publish(snap)

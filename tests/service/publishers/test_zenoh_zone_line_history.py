@@ -4,7 +4,6 @@ history store: ranges, limits, wildcards, the same documents as the HTTP routes,
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -13,13 +12,13 @@ import pytest
 import zenoh
 from figure_history import T0, figure_store
 from polling import wait_until
-from zenoh_support import free_port, open_session
+from zenoh_support import free_port, open_session, queryable_matched
 
 from service.api import create_app
 from service.api.server import ApiServer
 from service.config.model import HttpConfig, ZenohConfig
 from service.hub import Hub
-from service.publishers.zenoh import ZenohPublisher
+from service.publishers.zenoh import QUERYABLES, ZenohPublisher
 from service.store import HistoryStore
 from service.types import CameraInfo
 
@@ -72,7 +71,12 @@ def _serve(hub: Hub, history: HistoryStore | None) -> Iterator[Asker]:
         querier = open_session("peer", connect=[f"tcp/127.0.0.1:{port}"])
         try:
             assert wait_until(lambda: pub.connected, 10)
-            time.sleep(0.3)  # the queryables' declarations reach the querier
+            keys = [
+                f"occupancy/{camera}/{kind.replace('*', 'any')}"
+                for camera in hub.ids()
+                for kind in QUERYABLES
+            ]
+            assert queryable_matched(querier, *keys), "the queryables never reached the querier"
             yield Asker(querier)
         finally:
             querier.close()

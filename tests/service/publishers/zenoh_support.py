@@ -12,6 +12,9 @@ from typing import Any
 import pytest
 import zenoh
 from children import RouterProcess, free_port
+from polling import wait_until
+
+from service.publishers.zenoh import ZenohPublisher
 
 
 @pytest.fixture
@@ -77,6 +80,37 @@ class Collector:
                     return False
                 self._cond.wait(min(left, 0.1))
         return True
+
+
+def subscriber_matched(pub: ZenohPublisher, key: str, timeout: float = 10.0) -> bool:
+    """True once ``pub``'s session knows a subscriber on ``key`` (a concrete key): from then on what
+    ``pub`` publishes there reaches it. Asked with a probe publisher's matching status on that session."""
+    probe: list[zenoh.Publisher] = []
+
+    def matched() -> bool:
+        if not probe:
+            session = pub.session
+            if session is None:
+                return False
+            probe.append(session.declare_publisher(key))
+        return bool(probe[0].matching_status.matching)
+
+    try:
+        return bool(wait_until(matched, timeout, 0.01))
+    finally:
+        for publisher in probe:
+            publisher.undeclare()
+
+
+def queryable_matched(session: zenoh.Session, *keys: str, timeout: float = 10.0) -> bool:
+    """True once ``session`` knows a queryable on each of ``keys`` (a querier's matching status):
+    from then on a query there is answered."""
+    queriers = [session.declare_querier(key) for key in keys]
+    try:
+        return bool(wait_until(lambda: all(q.matching_status.matching for q in queriers), timeout, 0.01))
+    finally:
+        for querier in queriers:
+            querier.undeclare()
 
 
 @contextlib.contextmanager

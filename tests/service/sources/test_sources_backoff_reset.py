@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterator
 import cv2
 import daemon_media as dm
 import pytest
+from polling import wait_until
 
 from service.config.model import CameraConfig
 from service.hub import CameraHub
@@ -72,9 +73,7 @@ def reconnect_delays(
     reader = SourceReader(camera, cam, LatestFrame(), work_side=320, backoff_reset_after_s=reset_after_s)
     reader.start()
     try:
-        deadline = time.monotonic() + 90
-        while len(reader.delays) < n and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: len(reader.delays) >= n, 90)
     finally:
         reader.stop()
         reader.join(10)

@@ -59,12 +59,14 @@ def test_mailbox_keeps_only_the_latest_and_counts_drops() -> None:
 def test_mailbox_take_wakes_on_put_and_on_close() -> None:
     box = LatestFrame()
     threading.Timer(0.05, lambda: box.put(frame(7))).start()
-    got = box.take(timeout=2.0)
+    got = box.take(timeout=30)
     assert got is not None and got.index == 7
     threading.Timer(0.05, box.close).start()
-    start = time.monotonic()
-    assert box.take(timeout=2.0) is None
-    assert time.monotonic() - start < 1.0
+    taken: list[Frame | None] = []
+    waiter = threading.Thread(target=lambda: taken.append(box.take()), daemon=True)  # no timeout
+    waiter.start()
+    waiter.join(30)  # only close() can end a take() without a timeout
+    assert not waiter.is_alive() and taken == [None]
 
 
 @pytest.mark.parametrize(

@@ -43,7 +43,6 @@ def camera() -> Iterator[RtspCamera]:
 
 @pytest.mark.rtsp
 def test_a_camera_gives_count_bursts_of_consecutive_frames_apart(camera: RtspCamera) -> None:
-    started = time.monotonic()
     stamps: list[float] = []
     bursts = []
     for b in iter_bursts(check_inputs([camera.url]), burst=3, every=3, count=2, interval_s=1.0):
@@ -54,8 +53,7 @@ def test_a_camera_gives_count_bursts_of_consecutive_frames_apart(camera: RtspCam
         ["capture_000003", "capture_000004", "capture_000005"],
     ]
     assert all(image.shape == (120, 160, 3) for b in bursts for _, image, _ in b)
-    assert stamps[1] - stamps[0] >= 1.0  # the pause between bursts (a bound, not a timing)
-    assert time.monotonic() - started < 120
+    assert stamps[1] - stamps[0] >= 1.0  # the pause between bursts: a lower bound a busy machine keeps
 
 
 @pytest.mark.rtsp

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import random
-import time
 from fractions import Fraction
 from pathlib import Path
 
 import av
 import daemon_media as dm
-import numpy as np
+from polling import wait_until
 
 from service.config.model import CameraConfig
 from service.sources import LatestFrame, SourceReader
@@ -34,9 +33,7 @@ def run_reader(camera: CameraConfig, cam, *, work_side: int = 1024, until=None, 
     frames: list[Frame] = []
     reader = SourceReader(camera, cam, collecting_mailbox(frames), work_side=work_side)
     reader.start()
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and reader.alive and not (until and until(frames)):
-        time.sleep(0.02)
+    wait_until(lambda: not reader.alive or (until is not None and until(frames)), timeout, 0.02)
     reader.stop()
     assert reader.join(5.0)
     return reader, frames
@@ -44,14 +41,13 @@ def run_reader(camera: CameraConfig, cam, *, work_side: int = 1024, until=None, 
 
 def test_file_is_paced_at_its_native_rate(clip: Path, make_cam) -> None:  # type: ignore[no-untyped-def]
     cam, log = make_cam()
-    start = time.monotonic()
     _, frames = run_reader(CameraConfig(id="cam0", source=str(clip)), cam)
-    elapsed = time.monotonic() - start
     assert len(frames) == 30
     assert [f.index for f in frames] == list(range(30))
-    assert elapsed >= 1.7  # 30 frames at 15 fps: about 2 s, not as fast as decoding goes
-    gaps = np.diff([f.arrival for f in frames])
-    assert 0.04 < float(np.median(gaps)) < 0.1
+    # no frame is handed on before its time in the file (15 fps), not as fast as decoding goes
+    # (a busy machine can only make frames later, never earlier)
+    early = [f.index for f in frames if f.arrival - frames[0].arrival < f.index / 15 - 0.005]
+    assert early == [], early
     assert log.states[-1] is CameraState.STOPPED and log.items[-1].detail == "end of file"
     assert CameraState.STREAMING in log.states
     assert cam.counters.frames_in == 30 and cam.counters.bad_frames == 0

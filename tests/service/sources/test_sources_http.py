@@ -14,6 +14,7 @@ import av
 import cv2
 import daemon_media as dm
 import pytest
+from polling import wait_until
 
 from service.config.model import CameraConfig
 from service.sources import LatestFrame, SourceReader
@@ -73,9 +74,7 @@ def read_some(url: str, make_cam, n: int, timeout: float = 15.0):  # type: ignor
     box = LatestFrame()
     reader = SourceReader(CameraConfig(id="cam0", source=url), cam, box, work_side=1024)
     reader.start()
-    deadline = time.monotonic() + timeout
-    while cam.counters.frames_in < n and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_until(lambda: cam.counters.frames_in >= n, timeout)
     frame = box.peek()
     reader.stop()
     reader.join(5)

@@ -7,10 +7,10 @@ listens), with the camera's defaults; the assertions are on the delays the reade
 from __future__ import annotations
 
 import socket
-import time
 from collections.abc import Callable, Iterator
 
 import pytest
+from polling import wait_until
 
 from service.config.model import CameraConfig
 from service.hub import CameraHub
@@ -38,9 +38,7 @@ def test_the_default_delays_stop_growing_at_5_s(
     reader = SourceReader(camera, cam, LatestFrame(), work_side=320)
     reader.start()
     try:
-        deadline = time.monotonic() + 90
-        while len(reader.delays) < 4 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: len(reader.delays) >= 4, 90)
     finally:
         reader.stop()
         assert reader.join(10)

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import logging
-import time
 from pathlib import Path
 
 import pytest
+from polling import wait_until
 
 from service.config.model import CameraConfig
 from service.sources import LatestFrame, SourceReader
@@ -35,9 +35,7 @@ def test_stopping_a_looping_file_logs_stopped_with_its_reason_not_stopped_twice(
     reader.start()
     try:
         assert log.wait_for(CameraState.STREAMING, 20) is not None
-        deadline = time.monotonic() + 20
-        while cam.counters.frames_in < 3 and time.monotonic() < deadline:
-            time.sleep(0.02)
+        assert wait_until(lambda: cam.counters.frames_in >= 3, 20), "fewer than 3 frames"
     finally:
         reader.stop()
         assert reader.join(10)

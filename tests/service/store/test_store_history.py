@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from polling import wait_until
 
 from service.store import HistoryStore
 from service.store.history import DB_NAME
@@ -56,9 +57,7 @@ def test_writer_thread_commits_and_close_flushes(tmp_path: Path) -> None:
     store = HistoryStore(tmp_path, flush_interval_s=0.1)
     store.start()
     store.record(snap("a", time.time(), 4))
-    deadline = time.monotonic() + 5
-    while store.acknowledged == 0 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    assert wait_until(lambda: store.acknowledged >= 1, 30, 0.02), "the writer thread never committed"
     assert store.acknowledged == 1 and store.pending == 0
     store.record(snap("a", time.time() + 5, 5))
     store.close()  # flushes what is pending

@@ -16,7 +16,7 @@ import time
 
 import zenoh
 
-from models.bench.options import add_json
+from bench.options import add_json
 from service.config.model import ZenohConfig
 from service.hub import Hub
 from service.publishers.zenoh import ZenohPublisher

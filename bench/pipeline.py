@@ -6,6 +6,12 @@ counting, annotation, libx264 encoding, history. Prints the output stream rate, 
 the latency from a frame's arrival (decoded) to its count being published (p50/p95), process CPU and
 resident memory over time, and, as the baseline measured in the same process, the detector alone on
 the same frames (passes per second, median of 3 runs).
+
+Change gating (``model.max_carry_s``): ``detect_hz_per_camera`` and the latencies count detection
+passes only; ``carried_hz_per_camera`` the counts carried because the picture had not changed.
+``--still`` plays a clip whose picture stands still (the same frame throughout) and runs the daemon
+twice in the same process, gated as configured and with gating off (``max_carry_s: 0``): ``ungated``
+holds the second run's rates and ``passes_saved`` the share of passes gating saved.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
-from models.bench.options import add_json
+from bench.options import add_json
 
 SIZE = 2048
 FPS = 15
@@ -40,11 +46,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frame-nice", type=int, default=5, help="frame_path_nice (default 5; 0: off)")
     parser.add_argument("--detect-hz", type=float, help="cap detection passes per second per camera")
     parser.add_argument("--sample-s", type=float, default=10.0, help="CPU/RSS sampling period (default 10 s)")
+    parser.add_argument(
+        "--max-carry-s", type=float, help="model.max_carry_s of the run (default: the daemon's; 0: no gating)"
+    )
+    parser.add_argument(
+        "--still",
+        action="store_true",
+        help="a scene standing still (one frame throughout); runs again with gating off, same process",
+    )
     add_json(parser)
 
 
-def make_source(path: Path, seconds: float = 4.0) -> Path:
-    """A 2048x2048 15 fps H.264 MP4 of moving blobs in a fisheye-like disc."""
+def make_source(path: Path, seconds: float = 4.0, *, still: bool = False) -> Path:
+    """A 2048x2048 15 fps H.264 MP4 of moving blobs in a fisheye-like disc (``still``: blobs that
+    do not move, the same picture in every frame)."""
     import av
     import cv2
     import numpy as np
@@ -56,10 +71,11 @@ def make_source(path: Path, seconds: float = 4.0) -> Path:
         stream.pix_fmt = "yuv420p"
         stream.options = {"preset": "ultrafast", "g": str(FPS), "bf": "0", "crf": "28"}
         for i in range(frames):
+            t = 0 if still else i
             image = np.zeros((SIZE, SIZE, 3), np.uint8)
             cv2.circle(image, (SIZE // 2, SIZE // 2), SIZE // 2 - 8, (70, 80, 90), -1)
             for k in range(6):
-                angle = 2 * np.pi * (k / 6 + i / frames)
+                angle = 2 * np.pi * (k / 6 + t / frames)
                 x = int(SIZE / 2 + 0.3 * SIZE * np.cos(angle))
                 y = int(SIZE / 2 + 0.3 * SIZE * np.sin(angle))
                 cv2.ellipse(
@@ -181,97 +197,93 @@ def stage_costs(detector: Any, source: Path, cameras: int) -> dict[str, float]:
     }
 
 
-def run(args: argparse.Namespace) -> int:
+def run_daemon(
+    args: argparse.Namespace, detector: Any, source: Path, data_dir: Path, max_carry_s: float | None
+) -> dict[str, Any]:
+    """The daemon on ``args.cameras`` copies of ``source`` for ``args.seconds`` after a 5 s warm-up:
+    rates, latencies, CPU and memory (``max_carry_s`` None: the daemon's default gating)."""
     from service.app import Daemon
     from service.config.model import CameraConfig, DaemonConfig
-    from service.errors import UsageError
     from service.types import CountSnapshot, VideoSample
 
-    if args.cameras < 1 or args.seconds <= 0:
-        raise UsageError("--cameras must be >= 1 and --seconds > 0")
-    import torch
+    config = DaemonConfig(
+        cameras=[CameraConfig(id=f"cam{i}", source=str(source), loop=True) for i in range(args.cameras)],
+        data_dir=data_dir,
+    )
+    config.zenoh.enabled = False
+    config.http.enabled = False
+    config.model.detector = "sarm"  # the cameras count with SARM, as proven cameras do (issue 29)
+    config.model.detect_hz = args.detect_hz
+    if max_carry_s is not None:
+        config.model.max_carry_s = max_carry_s
+    config.frame_path_nice = args.frame_nice
+    lock = threading.Lock()
+    measuring = threading.Event()
+    latencies: list[float] = []
+    counts = {f"cam{i}": 0 for i in range(args.cameras)}
+    carried = {f"cam{i}": 0 for i in range(args.cameras)}
+    people: list[int] = []
+    samples = {f"cam{i}": 0 for i in range(args.cameras)}
 
-    from service.app import default_torch_threads
-
-    threads = args.threads or default_torch_threads()
-    torch.set_num_threads(threads)
-    detector, note = load_model(args.weights)
-    with tempfile.TemporaryDirectory(prefix="occupancy-bench-") as tmp:
-        source = make_source(Path(tmp) / "source.mp4")
-        costs = stage_costs(detector, source, args.cameras)
-        baseline_hz = costs["detector_alone_passes_hz"]
-        config = DaemonConfig(
-            cameras=[CameraConfig(id=f"cam{i}", source=str(source), loop=True) for i in range(args.cameras)],
-            data_dir=Path(tmp) / "data",
-        )
-        config.zenoh.enabled = False
-        config.http.enabled = False
-        config.model.detect_hz = args.detect_hz
-        config.frame_path_nice = args.frame_nice
-        lock = threading.Lock()
-        measuring = threading.Event()
-        latencies: list[float] = []
-        counts = {f"cam{i}": 0 for i in range(args.cameras)}
-        samples = {f"cam{i}": 0 for i in range(args.cameras)}
-
-        def on_count(snapshot: CountSnapshot) -> None:
-            if measuring.is_set():
-                with lock:
+    def on_count(snapshot: CountSnapshot) -> None:
+        if measuring.is_set():
+            with lock:
+                people.append(snapshot.count)
+                if snapshot.carried:
+                    carried[snapshot.camera] += 1
+                else:
                     latencies.append(snapshot.latency_s)
                     counts[snapshot.camera] += 1
 
-        def on_sample(sample: VideoSample) -> None:
-            if measuring.is_set():
-                samples[sample.camera] += 1
+    def on_sample(sample: VideoSample) -> None:
+        if measuring.is_set():
+            samples[sample.camera] += 1
 
-        daemon = Daemon(config, detector=detector)
-        for cam in daemon.hub.cameras():
-            cam.counts.subscribe(on_count)
-            cam.video.subscribe(on_sample)
-        timeline: list[dict[str, float]] = []
-        with daemon:
-            time.sleep(5.0)  # warm-up: first keyframes, torch's first passes
-            cpu0, rss0 = proc_sample()
-            start = time.monotonic()
-            frames_in0 = sum(c.counters.frames_in for c in daemon.hub.cameras())
-            measuring.set()
-            next_sample = start + args.sample_s
-            last_cpu, last_t = cpu0, start
-            while (now := time.monotonic()) < start + args.seconds:
-                time.sleep(min(0.5, max(0.0, min(next_sample, start + args.seconds) - now)))
-                now = time.monotonic()
-                if now >= next_sample or now >= start + args.seconds:
-                    cpu, rss = proc_sample()
-                    timeline.append(
-                        {
-                            "t_s": round(now - start, 1),
-                            "cpu_pct": round(100 * (cpu - last_cpu) / (now - last_t), 1),
-                            "rss_mb": round(rss / 1024, 1),
-                        }
-                    )
-                    last_cpu, last_t = cpu, now
-                    next_sample = now + args.sample_s
-            measuring.clear()
-            elapsed = time.monotonic() - start
-            cpu1, rss1 = proc_sample()
-            frames_in = sum(c.counters.frames_in for c in daemon.hub.cameras()) - frames_in0
-            dropped = sum(c.counters.frames_dropped for c in daemon.hub.cameras())
-            batches = list(daemon.pipeline.detect.batch_sizes) if daemon.pipeline else []
-        deadline = time.monotonic() + 60
-        while daemon.lingering_threads() and time.monotonic() < deadline:  # let a long pass finish
-            time.sleep(0.1)
-    result = {
-        "model": note,
-        "cameras": args.cameras,
-        "source": f"{SIZE}x{SIZE} H.264 at {FPS} fps (file, paced, looped)",
+    daemon = Daemon(config, detector=detector)
+    for cam in daemon.hub.cameras():
+        cam.counts.subscribe(on_count)
+        cam.video.subscribe(on_sample)
+    timeline: list[dict[str, float]] = []
+    with daemon:
+        time.sleep(5.0)  # warm-up: first keyframes, torch's first passes
+        cpu0, rss0 = proc_sample()
+        start = time.monotonic()
+        frames_in0 = sum(c.counters.frames_in for c in daemon.hub.cameras())
+        measuring.set()
+        next_sample = start + args.sample_s
+        last_cpu, last_t = cpu0, start
+        while (now := time.monotonic()) < start + args.seconds:
+            time.sleep(min(0.5, max(0.0, min(next_sample, start + args.seconds) - now)))
+            now = time.monotonic()
+            if now >= next_sample or now >= start + args.seconds:
+                cpu, rss = proc_sample()
+                timeline.append(
+                    {
+                        "t_s": round(now - start, 1),
+                        "cpu_pct": round(100 * (cpu - last_cpu) / (now - last_t), 1),
+                        "rss_mb": round(rss / 1024, 1),
+                    }
+                )
+                last_cpu, last_t = cpu, now
+                next_sample = now + args.sample_s
+        measuring.clear()
+        elapsed = time.monotonic() - start
+        cpu1, rss1 = proc_sample()
+        frames_in = sum(c.counters.frames_in for c in daemon.hub.cameras()) - frames_in0
+        dropped = sum(c.counters.frames_dropped for c in daemon.hub.cameras())
+        batches = list(daemon.pipeline.detect.batch_sizes) if daemon.pipeline else []
+    deadline = time.monotonic() + 60
+    while daemon.lingering_threads() and time.monotonic() < deadline:  # let a long pass finish
+        time.sleep(0.1)
+    return {
         "seconds": round(elapsed, 1),
+        "max_carry_s": config.model.max_carry_s,
         "input_fps_per_camera": round(frames_in / elapsed / args.cameras, 2),
         "output_fps_per_camera": round(sum(samples.values()) / elapsed / args.cameras, 2),
         "detect_hz_per_camera": round(sum(counts.values()) / elapsed / args.cameras, 2),
         "detect_hz_total": round(sum(counts.values()) / elapsed, 2),
-        **costs,
-        "detector_alone_frames_hz": round(baseline_hz * args.cameras, 2),
-        "pipeline_vs_detector_alone": round(sum(counts.values()) / elapsed / (baseline_hz * args.cameras), 2),
+        "carried_hz_per_camera": round(sum(carried.values()) / elapsed / args.cameras, 2),
+        "mean_count": round(sum(people) / len(people), 3) if people else float("nan"),
         "mean_batch": round(sum(batches) / len(batches), 2) if batches else 0.0,
         "latency_p50_ms": round(1000 * percentile(latencies, 50), 1),
         "latency_p95_ms": round(1000 * percentile(latencies, 95), 1),
@@ -280,19 +292,67 @@ def run(args: argparse.Namespace) -> int:
         "rss_end_mb": round(rss1 / 1024, 1),
         "frames_dropped": dropped,
         "timeline": timeline,
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    from service.errors import UsageError
+
+    if args.cameras < 1 or args.seconds <= 0:
+        raise UsageError("--cameras must be >= 1 and --seconds > 0")
+    if args.max_carry_s is not None and not 0 <= args.max_carry_s <= 60:
+        raise UsageError("--max-carry-s must be within 0..60")
+    import torch
+
+    from service.app import default_torch_threads
+
+    threads = args.threads or default_torch_threads()
+    torch.set_num_threads(threads)
+    detector, note = load_model(args.weights)
+    with tempfile.TemporaryDirectory(prefix="occupancy-bench-") as tmp:
+        source = make_source(Path(tmp) / "source.mp4", still=args.still)
+        costs = stage_costs(detector, source, args.cameras)
+        baseline_hz = costs["detector_alone_passes_hz"]
+        row = run_daemon(args, detector, source, Path(tmp) / "data", args.max_carry_s)
+        ungated = run_daemon(args, detector, source, Path(tmp) / "data-ungated", 0.0) if args.still else None
+    elapsed = row["seconds"]
+    total_hz = row["detect_hz_total"]
+    result: dict[str, Any] = {
+        "model": note,
+        "cameras": args.cameras,
+        "source": f"{SIZE}x{SIZE} H.264 at {FPS} fps (file, paced, looped)"
+        + (", one picture standing still" if args.still else ""),
+        "still": args.still,
+        **{k: v for k, v in row.items() if k not in ("timeline", "cpu_pct", "rss_start_mb", "rss_end_mb")},
+        **costs,
+        "detector_alone_frames_hz": round(baseline_hz * args.cameras, 2),
+        "pipeline_vs_detector_alone": round(total_hz / (baseline_hz * args.cameras), 2),
+        "cpu_pct": row["cpu_pct"],
+        "rss_start_mb": row["rss_start_mb"],
+        "rss_end_mb": row["rss_end_mb"],
+        "timeline": row["timeline"],
         "cores": os.cpu_count(),
         "torch_threads": threads,
         "frame_path_nice": args.frame_nice,
         "load_average_1m": round(os.getloadavg()[0], 2),
     }
+    result["seconds"] = elapsed
+    if ungated is not None:
+        result["ungated"] = {k: v for k, v in ungated.items() if k != "timeline"}
+        base = ungated["detect_hz_total"]
+        result["passes_saved"] = round(1 - total_hz / base, 3) if base else float("nan")
     if args.json:
         print(json.dumps(result))
         return 0
     print(f"model: {note}")
     for key, value in result.items():
-        if key not in ("model", "timeline"):
+        if key not in ("model", "timeline", "ungated"):
             print(f"  {key:28s} {value}")
+    if ungated is not None:
+        print("  gating off (max_carry_s 0), same process:")
+        for key, value in result["ungated"].items():
+            print(f"    {key:26s} {value}")
     print("  time_s  cpu_%   rss_MB")
-    for row in timeline:
-        print(f"  {row['t_s']:6.1f}  {row['cpu_pct']:5.1f}  {row['rss_mb']:7.1f}")
+    for row_ in result["timeline"]:
+        print(f"  {row_['t_s']:6.1f}  {row_['cpu_pct']:5.1f}  {row_['rss_mb']:7.1f}")
     return 0

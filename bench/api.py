@@ -3,7 +3,7 @@
 Runs the daemon's hub and API in this process, with ``--video-clients`` WebSocket video clients and
 ``--pollers`` clients polling ``GET /count`` at 10 Hz on loopback, and compares the frame and
 detection rates against a run with no clients in the same process. The hub is fed by
-:class:`service.synthetic_feed.SyntheticFeed` (frames drawn, H.264 by PyAV libx264 like the pipeline's encoder, counts at a
+:class:`bench.synthetic_feed.SyntheticFeed` (frames drawn, H.264 by PyAV libx264 like the pipeline's encoder, counts at a
 fixed rate): it measures what the API costs the process, not the detector.
 """
 
@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from models.bench.options import add_json, add_runs
+from bench.options import add_json, add_runs
+from bench.synthetic_feed import SyntheticFeed, synthetic_hub
 from service.hub import Hub
-from service.synthetic_feed import SyntheticFeed, synthetic_hub
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -117,8 +117,9 @@ class _Target:
 
 
 def _shipped_weights() -> Path | None:
-    path = Path(__file__).resolve().parents[2] / "models" / "weights" / "default.pt"
-    return path if path.is_file() else None
+    from models.detector import DEFAULT_WEIGHTS
+
+    return DEFAULT_WEIGHTS if DEFAULT_WEIGHTS.is_file() else None
 
 
 def _random_weights(path: Path) -> Path:

@@ -1,6 +1,5 @@
-"""The options every ``occupancy bench`` target shares, written once (the daemon's benches in
-``service.bench`` use them too): ``--runs`` (how many timed runs the median is taken over) and
-``--json``."""
+"""The options every ``occupancy bench`` target shares, written once: ``--runs`` (how many timed runs
+the median is taken over) and ``--json``."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Where the teacher's time goes, and what its settings cost: ``python -m models.teacher.profile``.
+"""Where the teacher's time goes, and what its settings cost: ``python -m bench.teacher_profile``.
 
 Two parts, both on one frame (the 2048x2048 ``Lunch2_000001.jpg`` of ``../shared/data/real`` by
 default, ``--image`` another), in one process so that every figure sees the same machine load:
@@ -10,7 +10,7 @@ default, ``--image`` another), in one process so that every figure sees the same
   decoding, mapping the boxes back and ONMS with box merging;
 * **variants**: the whole ``detect()`` of the teacher with each ``--variant`` (``TeacherConfig``
   fields as JSON), interleaved run by run with the default teacher and the Darknet-53 reference
-  forward at 608 of ``occupancy bench detector`` (``models.bench.detector``); medians after two
+  forward at 608 of ``occupancy bench detector`` (``bench.detector``); medians after two
   warm-ups, as ratios to both (absolute times on a shared machine are noise; ratios in one process
   much less so).
 """
@@ -126,7 +126,7 @@ def variants(
 ) -> dict[str, dict[str, float]]:
     """Each teacher's ``detect(frame)`` and the reference forward at 608, interleaved run by run
     (two warm-ups): per name ``ms`` and ``x_reference``; the first config is ``x_first``'s base."""
-    from models.bench.detector import _reference_network
+    from bench.detector import _reference_network
 
     reference, x = _reference_network(), torch.rand(1, 3, 608, 608)
     teachers = {name: FisheyeTeacher(cfg, threads=threads) for name, cfg in configs.items()}

@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from models.bench.options import add_json
+from bench.options import add_json
 from service.config.model import MqttConfig
 from service.hub import Hub
 from service.publishers.mqtt import MqttPublisher

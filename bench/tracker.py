@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from models.bench.options import add_json, add_runs
+from bench.options import add_json, add_runs
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from models.bench.options import add_json, add_runs
+from bench.options import add_json, add_runs
 
 IMAGE_SIZE = 2048
 ONMS_THRESHOLD = 0.45

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from models.bench.options import add_json, add_runs
+from bench.options import add_json, add_runs
 from service.hub import Hub
 from service.types import CameraInfo, CameraState, CameraStatus
 
@@ -338,8 +338,8 @@ def _clients(args: argparse.Namespace, rtsp_url: str, hls_url: str) -> list[subp
 
 def measure_rates(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     """The real daemon's frames encoded/s and detections/s, without and with the clients."""
+    from bench.api import _render_clip, _shipped_weights
     from service.app import Daemon
-    from service.bench.api import _render_clip, _shipped_weights
     from service.config.model import DaemonConfig
 
     clip = _render_clip(tmp / "clip.mp4")

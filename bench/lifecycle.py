@@ -1,7 +1,8 @@
 """``occupancy bench lifecycle --source FOLDER``: the ``model.detector: auto`` lifecycle, timed.
 
 Runs the real daemon with the default configuration (``model.detector: auto``, the shipped weights,
-the default ``model.auto`` and ``adaptation`` settings unless given) on ``--cameras`` cameras (1), each
+the default ``model.auto`` and ``adaptation`` settings unless given: ``--adapt-minutes``, ``--adapt
+KEY=VALUE``) on ``--cameras`` cameras (1), each
 playing ``--source`` (an image folder looped at ``--fps``, in name order), for ``--minutes``. Once a
 second it samples each camera's ``counting`` status and latest count; when the frame that count belongs to is one of
 the hand-labelled frames (``--labels`` CEPDOF files whose image file names match the folder's), the
@@ -30,7 +31,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from models.bench.options import add_json
+from bench.options import add_json
 
 SAMPLE_S = 1.0
 SAMPLES_FILE = "lifecycle-samples.json"
@@ -58,6 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--minutes", type=float, default=20.0, help="how long to run (20)")
     parser.add_argument("--fps", type=float, default=5.0, help="frames taken from the source per second (5)")
     parser.add_argument("--adapt-minutes", type=float, help="adaptation.minutes (default: the config's)")
+    parser.add_argument(
+        "--adapt", action="append", default=[], metavar="KEY=VALUE",
+        help="another cameras[].adaptation setting (repeatable; for example burst_all=true)",
+    )  # fmt: skip
     parser.add_argument("--darken", action="store_true", help="play darkened copies of the frames")
     parser.add_argument("--stop-proven-s", type=float, default=120.0,
                         help="stop this long after every camera is proven (120; 0: run all --minutes)")  # fmt: skip
@@ -114,13 +119,16 @@ def run(args: argparse.Namespace) -> int:
         source = _darkened(args.source, work) if args.darken else args.source
         stems = [p.stem for p in list_images(str(source))]
         truth = _truth(args.labels)
-        cameras = [
-            CameraConfig(id=f"cam{i}", source=str(source), loop=True, fps=args.fps)
-            for i in range(args.cameras)
-        ]
-        for camera in cameras:
-            if args.adapt_minutes is not None:
-                camera.adaptation.minutes = args.adapt_minutes
+        adaptation = dict(item.partition("=")[::2] for item in args.adapt)
+        if args.adapt_minutes is not None:
+            adaptation["minutes"] = str(args.adapt_minutes)
+        try:
+            cameras = [
+                CameraConfig(id=f"cam{i}", source=str(source), loop=True, fps=args.fps, adaptation=adaptation)
+                for i in range(args.cameras)
+            ]
+        except ValueError as err:  # pydantic's ValidationError is one
+            raise UsageError(f"--adapt: {str(err).splitlines()[0]}: {adaptation}") from None
         config = DaemonConfig(cameras=cameras, data_dir=args.data_dir)
         config.zenoh.enabled = False
         config.http.enabled = False

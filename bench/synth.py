@@ -16,7 +16,7 @@ import statistics
 import time
 from typing import Any
 
-from models.bench.options import add_json, add_runs
+from bench.options import add_json, add_runs
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,8 +1,7 @@
 """A synthetic camera feeding a daemon hub the way the pipeline does: frames drawn, H.264 by PyAV
 libx264 (like the pipeline's encoder), counts at a fixed rate. No detector, no source.
 
-Shipped code, so that ``occupancy bench api`` and the API tests share it (tests import no benchmark
-module and shipped code imports no test module).
+Lab code beside the benches, not in the wheel: ``occupancy bench api`` and the API tests share it.
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ import statistics
 import time
 from typing import Any
 
-from models.bench.options import add_json
+from bench.options import add_json
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -10,7 +10,7 @@ from pathlib import Path
 import cv2
 import pytest
 
-from service.bench.lifecycle import Sample, load_samples, many_summary, plot, summary
+from bench.lifecycle import Sample, load_samples, many_summary, plot, summary
 from service.errors import UsageError
 
 

@@ -26,9 +26,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from models.bench.options import add_json, add_runs
+from bench.options import add_json, add_runs
 
-REAL_FRAME = Path(__file__).resolve().parents[3] / "shared" / "data" / "real" / "Lunch2_000001.jpg"
+REAL_FRAME = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "Lunch2_000001.jpg"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from models.bench.options import add_json
+from bench.options import add_json
 
 SAMPLE_S = 2.0
 
