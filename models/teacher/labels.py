@@ -95,7 +95,7 @@ def label_bursts(
             keep = dets.scores >= floor
             found.append(BurstFrame(dets.boxes[keep], dets.scores[keep], time))
         raw = _refined(found, burst, None)
-        refined = _refined(found, burst, refine)
+        refined = raw if refine is None else _refined(found, burst, refine)
         for (name, image, time), mine, labels in zip(burst, raw, refined, strict=True):
             for output, writer in zip(outputs, writers, strict=True):
                 if output.only_at in (None, time):

@@ -62,6 +62,7 @@ class FrameCollector:
         self.bytes = sum(path.stat().st_size for path in self._files)
         self.bytes += sum(path.stat().st_size for path in self.bursts.glob("*/*.jpg"))
         self._burst: list[bytes | None] | None = None  # a burst being taken: JPEGs in time order
+        self._middle: np.ndarray | None = None  # the thumbnail of its middle frame
         self._last: np.ndarray | None = None
         if self._files:
             image = cv2.imread(str(self._files[-1]), cv2.IMREAD_COLOR)
@@ -88,6 +89,8 @@ class FrameCollector:
         near-duplicate of the last frame kept (a burst's later frames are always taken); whether it
         was taken."""
         if self._burst is not None:
+            if len(self._burst) == self.burst // 2:  # the middle one: the frame the set keeps
+                self._middle = thumbnail(image)
             self._burst.append(_jpeg(image))
             if len(self._burst) == self.burst:
                 self._close_burst()
@@ -124,9 +127,7 @@ class FrameCollector:
         middle = len(frames) // 2
         folder = self.bursts / self._next_path().stem
         shutil.rmtree(folder, ignore_errors=True)  # a stale burst of an earlier set
-        key = frames[middle]
-        image = cv2.imdecode(np.frombuffer(key, np.uint8), cv2.IMREAD_COLOR) if key is not None else None
-        if image is None or not self._keep(key, thumbnail(image)):
+        if self._middle is None or not self._keep(frames[middle], self._middle):
             return
         folder.mkdir(parents=True)
         for offset, jpeg in enumerate(frames, start=-middle):

@@ -122,7 +122,8 @@ def test_frozen_camera_is_stalled_by_the_read_timeout_and_recovers() -> None:
         stalled = next(s for t, s in w.statuses if t == stalled_at and s.state is CameraState.STALLED)
         assert "for 3 s" in stalled.detail, stalled  # stalled by stall_timeout_s, nothing else
         camera.thaw()
-        assert w.wait_state(CameraState.STREAMING, 60.0, since=time.monotonic()) is not None
+        thawed = time.monotonic()
+        assert w.wait_state(CameraState.STREAMING, 60.0, since=thawed) is not None
         assert w.frames_after(5, 30.0)
 
 

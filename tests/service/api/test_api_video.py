@@ -17,6 +17,9 @@ from websockets.sync.client import connect
 
 from service.api.fanout import VideoClient
 
+MAX_MESSAGES = 10_000
+"""Messages the reading client may take to see 60 fragments while 60 are published."""
+
 
 def boxes(data: bytes) -> list[bytes]:
     kinds, offset = [], 0
@@ -114,14 +117,16 @@ def test_api_slow_video_client_is_bounded_and_does_not_slow_the_pipeline(serve) 
         largest = (0, 0)
         sequences: list[int] = []
         with connect(f"{live.ws_url}/api/v1/cameras/cam0/video") as fast:
-            deadline = time.monotonic() + 60
-            while len(sequences) < 60 or cam.video.published < published0 + 60:
-                assert time.monotonic() < deadline, (len(sequences), cam.video.published - published0)
+            for _ in range(MAX_MESSAGES):  # each recv is bounded; so is how many it may take
+                if len(sequences) >= 60 and cam.video.published >= published0 + 60:
+                    break
                 message = fast.recv(timeout=10)
                 if isinstance(message, bytes) and message[4:8] == b"moof":
                     mfhd = message.find(b"mfhd")
                     sequences.append(struct.unpack(">I", message[mfhd + 8 : mfhd + 12])[0])
                 largest = max(largest, (len(slow.queue), slow.queue.nbytes))
+            else:
+                pytest.fail(f"{len(sequences)} fragments, {cam.video.published - published0} published")
     finally:
         sock.close()
     # Bounded: at most `items` fragments (plus the init segment's two messages riding along with
